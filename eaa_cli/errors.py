@@ -1,0 +1,55 @@
+"""User-facing error types.
+
+Every error a user can cause (a bad option, an unknown name, a missing or corrupt artefact) raises a
+subclass of :class:`EaaError`. Its message is one line that names the offending value and the next step.
+``eaa_cli.cli.main`` turns these into ``error: <message>`` on stderr and exit code 1; anything else is a bug
+and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "EaaError",
+    "ConfigError",
+    "UnknownNameError",
+    "ArtifactNotFoundError",
+    "WrongArtifactKindError",
+    "CorruptArtifactError",
+    "DependencyMissingError",
+    "NotFittedError",
+]
+
+
+class EaaError(Exception):
+    """Base class of every error caused by user input; its message is the whole story."""
+
+
+class ConfigError(EaaError, ValueError):
+    """A configuration value is out of range or inconsistent."""
+
+
+class UnknownNameError(EaaError, KeyError):
+    """A registry lookup (env, learner, heuristic, figure...) missed."""
+
+    def __str__(self) -> str:  # KeyError would quote the message
+        return str(self.args[0]) if self.args else ""
+
+
+class ArtifactNotFoundError(EaaError, LookupError):
+    """No artefact (or alias) matches the given reference."""
+
+
+class WrongArtifactKindError(EaaError, TypeError):
+    """An artefact exists but is of another kind than the command needs."""
+
+
+class CorruptArtifactError(EaaError):
+    """A stored payload does not match the sha256 recorded in its manifest (or cannot be read)."""
+
+
+class DependencyMissingError(EaaError, ImportError):
+    """An optional dependency (Ray, hfo_py...) is needed but not installed."""
+
+
+class NotFittedError(EaaError, AttributeError):
+    """A fitted object (tree, internal model) was queried before ``fit``."""

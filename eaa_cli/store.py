@@ -1,0 +1,1320 @@
+"""The content-addressed, server-free artefact store that every stage reads from and writes to.
+
+An artefact is a directory ``<root>/<kind>/<id>/`` holding payload files and a ``manifest.json``
+(:class:`Manifest`). The id is a pure function of what the artefact was built from (stage, resolved
+config, input ids, package version; :func:`artifact_id`), so the same cell gets the same id on any
+machine and a finished cell is never recomputed. Every payload carries its sha256 in the manifest
+and is checked again by :meth:`ArtifactStore.file` before anyone unpickles or ``torch.load``-s it
+(DESIGN.md §3, STYLE.md rule 16).
+
+Layout under the root (default ``./artifacts``)::
+
+    <kind>/<id>/manifest.json + payload files   finished artefacts (immutable)
+    .tmp/<id>.<pid>.<token>/                    builds in progress (renamed into place on success)
+    .locks/<id>.lock                            one flock(2) lock per id, held for a whole build
+    .names/<name>                               alias -> id, one small file each, written atomically
+    .scratch/<id>/                              persistent scratch of a resumable build (kept on a
+                                                crash, deleted when the build commits)
+    README.md                                   optional; never touched by the store
+
+Reads: manifests and payloads under the root. Writes: only through :meth:`ArtifactStore.build`,
+:meth:`ArtifactStore.set_name` and :meth:`ArtifactStore.gc`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import datetime as _dt
+import fcntl
+import functools
+import hashlib
+import importlib.metadata
+import json
+import logging
+import os
+import platform
+import re
+import secrets
+import shutil
+import subprocess
+import time
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from eaa_cli.errors import (
+    ArtifactNotFoundError,
+    ConfigError,
+    CorruptArtifactError,
+    WrongArtifactKindError,
+)
+
+__all__ = [
+    "MANIFEST_SCHEMA",
+    "DEFAULT_ROOT",
+    "Manifest",
+    "Build",
+    "VerifyResult",
+    "LineageNode",
+    "GcReport",
+    "ArtifactStore",
+    "artifact_id",
+    "canonical_json",
+    "file_sha256",
+    "code_info",
+    "library_versions",
+]
+
+logger = logging.getLogger(__name__)
+
+MANIFEST_SCHEMA = "eaa.manifest/1"
+DEFAULT_ROOT = "./artifacts"
+MANIFEST_FILE = "manifest.json"
+
+# Libraries whose versions every manifest records (DESIGN.md §3; spec/ecosystem_notes.md §6).
+LIBRARIES = ("numpy", "torch", "scikit-learn", "pettingzoo", "gymnasium", "mcap")
+
+ID_LENGTH = 12
+MIN_PREFIX = 4
+NAME_MAX = 100
+_ID_RE = re.compile(r"[0-9a-f]{12}")
+_HEX_RE = re.compile(r"[0-9a-f]+")
+_NAME_RE = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]*")
+_KIND_RE = re.compile(r"[a-z][a-z0-9_-]*")
+_CHUNK = 1 << 20
+# An alias temp file (".names/.<name>.<pid>.<token>") older than this is debris of a crash.
+_ALIAS_TMP_MAX_AGE_S = 60.0
+
+_MANIFEST_FIELDS = (
+    "schema",
+    "id",
+    "kind",
+    "stage",
+    "config",
+    "inputs",
+    "outputs",
+    "metrics",
+    "seed",
+    "code",
+    "libraries",
+    "command",
+    "created_utc",
+    "wall_time_s",
+)
+
+
+# --- canonical JSON and hashing -------------------------------------------------------------------
+
+
+def _json_default(obj: Any) -> Any:
+    """Convert the few non-JSON types that configs and metrics commonly hold."""
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return dataclasses.asdict(obj)
+    if isinstance(obj, os.PathLike):
+        return os.fspath(obj)
+    if isinstance(obj, (set, frozenset)):
+        return sorted(obj)
+    tolist = getattr(obj, "tolist", None)  # numpy scalars and arrays, torch tensors
+    if callable(tolist):
+        return tolist()
+    raise TypeError(f"{type(obj).__name__} is not JSON-serialisable: {obj!r}")
+
+
+def canonical_json(obj: Any) -> str:
+    """The canonical JSON text of ``obj``: sorted keys, no whitespace (STYLE.md rule 8).
+
+    This is the only form that is ever hashed. Dataclasses become dicts, paths strings, sets sorted
+    lists, numpy/torch values lists or scalars; any other non-JSON type raises ``TypeError``.
+
+    Notes
+    -----
+    Floats are written with ``repr`` (shortest round-trip form), so equal floats give equal text.
+    Non-finite floats are written as ``NaN``/``Infinity`` (Python's JSON dialect) rather than
+    refused, so a NaN metric never throws away a finished build.
+
+    Examples
+    --------
+    >>> canonical_json({"b": 1, "a": [1.5, None]})
+    '{"a":[1.5,null],"b":1}'
+    """
+    return json.dumps(
+        obj, sort_keys=True, separators=(",", ":"), ensure_ascii=False, default=_json_default
+    )
+
+
+def _plain(obj: Any) -> Any:
+    """``obj`` as plain JSON values (what reading its canonical JSON back gives)."""
+    return json.loads(canonical_json(obj))
+
+
+def file_sha256(path: str | os.PathLike) -> str:
+    """The hex sha256 digest of a file's bytes, read in 1 MiB chunks."""
+    digest = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while chunk := fh.read(_CHUNK):
+            digest.update(chunk)
+    return digest.hexdigest()
+
+
+def artifact_id(
+    stage: str, config: Mapping[str, Any], inputs: Sequence[str], code_version: str
+) -> str:
+    """The 12-hex-character id of the artefact built by ``stage`` from ``config`` and ``inputs``.
+
+    It is ``sha256(canonical_json({stage, config, inputs, code_version}))[:12]``: a pure function of
+    what the artefact is built from, never of time, host, pid or dict order, so the same cell gets
+    the same id on every machine and is not recomputed (DESIGN.md §3).
+
+    ``code_version`` is the *package version* (``eaa_cli.__version__``), deliberately not the git
+    commit: every commit would otherwise invalidate every cached cell of a sweep, including commits
+    that only touch docs or tests. The commit and dirty flag are recorded in the manifest (``code``)
+    for provenance; bump the package version when a change alters results, or rebuild with
+    ``--force``.
+
+    Parameters
+    ----------
+    inputs : input artefact ids, in the stage's order (order carries meaning: teacher before tree).
+
+    Examples
+    --------
+    >>> a = artifact_id("distill", {"max_depth": 8, "seed": 0}, ["3f9c2a1b7d04"], "0.1.0")
+    >>> a == artifact_id("distill", {"seed": 0, "max_depth": 8}, ["3f9c2a1b7d04"], "0.1.0")
+    True
+    """
+    if isinstance(inputs, str):
+        raise TypeError("inputs must be a sequence of artefact ids, not one string")
+    key = {
+        "stage": stage,
+        "config": config,
+        "inputs": list(inputs),
+        "code_version": code_version,
+    }
+    return hashlib.sha256(canonical_json(key).encode("utf-8")).hexdigest()[:ID_LENGTH]
+
+
+# --- provenance (cached per process) --------------------------------------------------------------
+
+
+@functools.cache
+def library_versions() -> dict[str, str | None]:
+    """Versions of Python and of the libraries in :data:`LIBRARIES` (``None`` if not installed)."""
+    versions: dict[str, str | None] = {"python": platform.python_version()}
+    for name in LIBRARIES:
+        try:
+            versions[name] = importlib.metadata.version(name)
+        except importlib.metadata.PackageNotFoundError:
+            versions[name] = None
+    return versions
+
+
+def _git(args: list[str], cwd: Path) -> str | None:
+    """stdout of a read-only git command in ``cwd``, or ``None`` on any failure."""
+    env = {**os.environ, "GIT_OPTIONAL_LOCKS": "0"}  # `git status` must not rewrite the index
+    try:
+        done = subprocess.run(
+            ["git", *args],
+            cwd=cwd,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=10,
+            check=False,
+        )
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return done.stdout if done.returncode == 0 else None
+
+
+@functools.cache
+def code_info() -> dict[str, Any]:
+    """The ``code`` block of a manifest: package name and version, git commit and dirty flag.
+
+    The commit comes from ``git rev-parse HEAD`` and the flag from ``git status --porcelain
+    --untracked-files=no``, both run in the package's source directory. Both are ``None`` outside a
+    git checkout of this package (an installed wheel, or a venv inside some other repository); this
+    never fails. Untracked files do not make the tree dirty (as in Sacred and GitPython).
+    """
+    from eaa_cli import __version__  # late: eaa_cli/__init__ may re-export this module
+
+    info: dict[str, Any] = {
+        "package": "eaa",
+        "version": __version__,
+        "git_commit": None,
+        "git_dirty": None,
+    }
+    src = Path(__file__).resolve().parent
+    top = _git(["rev-parse", "--show-toplevel"], src)
+    if top is None:
+        return info
+    try:
+        ours = (Path(top.strip()) / "eaa_cli" / "__init__.py").samefile(src / "__init__.py")
+    except OSError:
+        ours = False
+    if not ours:
+        return info
+    commit = _git(["rev-parse", "--verify", "-q", "HEAD"], src)
+    if commit and re.fullmatch(r"[0-9a-f]{40,64}", commit.strip()):
+        info["git_commit"] = commit.strip()
+    status = _git(["status", "--porcelain", "--untracked-files=no"], src)
+    if status is not None:
+        info["git_dirty"] = bool(status.strip())
+    return info
+
+
+def _utc_now() -> str:
+    """The current UTC time as ``2026-12-13T13:40:00Z`` (informational; never enters an id)."""
+    return _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+# --- records --------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Manifest:
+    """What ``manifest.json`` holds: how an artefact was built and the sha256 of every payload file.
+
+    ``names`` is not stored in the file (aliases can be re-pointed, manifests are immutable); the
+    store fills it from ``<root>/.names/`` whenever it reads a manifest.
+    """
+
+    schema: str
+    """manifest schema, ``"eaa.manifest/1"``"""
+    id: str
+    """12 lowercase hex characters (:func:`artifact_id`)"""
+    kind: str
+    """``"teacher"``, ``"tree"``, ``"run"``, ``"figure"``, ..."""
+    stage: str
+    """the stage that built it: ``"train-teacher"``, ``"distill"``, ``"import-legacy-teacher"``"""
+    config: dict[str, Any]
+    """the full resolved config, as plain JSON values"""
+    inputs: list[str]
+    """input artefact ids, in the stage's order (order carries meaning)"""
+    outputs: dict[str, dict[str, Any]]
+    """relative posix path -> ``{"sha256": hex, "bytes": int}``, sorted by path"""
+    metrics: dict[str, Any]
+    """summary metrics reported by the stage"""
+    seed: int | None
+    """the cell seed (``None`` for stages without randomness); also part of ``config``"""
+    code: dict[str, Any]
+    """``{"package", "version", "git_commit", "git_dirty"}`` (:func:`code_info`)"""
+    libraries: dict[str, str | None]
+    """Python and library versions (:func:`library_versions`)"""
+    command: list[str]
+    """argv of the command that built it (informational)"""
+    created_utc: str
+    """build time, ``YYYY-MM-DDTHH:MM:SSZ`` (informational)"""
+    wall_time_s: float | None
+    """build duration in seconds (informational)"""
+    names: tuple[str, ...] = ()
+    """aliases pointing at this artefact, sorted (filled on read, not stored)"""
+
+    def to_json(self) -> str:
+        """The canonical JSON text stored in ``manifest.json`` (without ``names``)."""
+        return canonical_json({f: getattr(self, f) for f in _MANIFEST_FIELDS})
+
+    @classmethod
+    def from_json(cls, text: str) -> Manifest:
+        """Parse ``manifest.json`` text.
+
+        Raises
+        ------
+        ValueError
+            The text is not JSON (``json.JSONDecodeError``) or not an ``eaa.manifest/1`` manifest.
+        """
+        data = json.loads(text)
+        if not isinstance(data, dict):
+            raise ValueError("not a JSON object")
+        if data.get("schema") != MANIFEST_SCHEMA:
+            raise ValueError(f"schema {data.get('schema')!r} is not {MANIFEST_SCHEMA!r}")
+        missing = [f for f in _MANIFEST_FIELDS if f not in data]
+        if missing:
+            raise ValueError(f"missing field {missing[0]!r}")
+        unknown = sorted(set(data) - set(_MANIFEST_FIELDS))
+        if unknown:
+            raise ValueError(f"unknown field {unknown[0]!r}")
+        checks = {
+            "id": isinstance(data["id"], str) and _ID_RE.fullmatch(data["id"]) is not None,
+            "kind": isinstance(data["kind"], str) and _KIND_RE.fullmatch(data["kind"]) is not None,
+            "stage": isinstance(data["stage"], str),
+            "config": isinstance(data["config"], dict),
+            "inputs": isinstance(data["inputs"], list)
+            and all(isinstance(i, str) for i in data["inputs"]),
+            "outputs": isinstance(data["outputs"], dict)
+            and all(_safe_relpath(p) and _output_entry_ok(e) for p, e in data["outputs"].items()),
+            "metrics": isinstance(data["metrics"], dict),
+            "seed": data["seed"] is None
+            or (isinstance(data["seed"], int) and not isinstance(data["seed"], bool)),
+            "code": isinstance(data["code"], dict),
+            "libraries": isinstance(data["libraries"], dict),
+            "command": isinstance(data["command"], list),
+            "created_utc": isinstance(data["created_utc"], str),
+            "wall_time_s": data["wall_time_s"] is None
+            or isinstance(data["wall_time_s"], (int, float)),
+        }
+        bad = [name for name, ok in checks.items() if not ok]
+        if bad:
+            raise ValueError(f"field {bad[0]!r} has an invalid value")
+        data["outputs"] = {p: data["outputs"][p] for p in sorted(data["outputs"])}
+        return cls(**data)
+
+
+def _output_entry_ok(entry: Any) -> bool:
+    return (
+        isinstance(entry, dict)
+        and isinstance(entry.get("sha256"), str)
+        and isinstance(entry.get("bytes"), int)
+    )
+
+
+def _safe_relpath(relpath: Any) -> bool:
+    """True for a relative posix path that stays inside its directory and is not the manifest."""
+    if not isinstance(relpath, str) or not relpath or relpath.startswith("/"):
+        return False
+    parts = relpath.split("/")
+    return all(p not in ("", ".", "..") for p in parts) and relpath != MANIFEST_FILE
+
+
+@dataclass(frozen=True)
+class VerifyResult:
+    """The outcome of re-hashing one artefact against its manifest."""
+
+    id: str
+    """the artefact id (its directory name)"""
+    kind: str
+    """its kind (its parent directory name)"""
+    path: Path
+    """its directory"""
+    missing: tuple[str, ...] = ()
+    """output files listed in the manifest but absent"""
+    mismatched: tuple[str, ...] = ()
+    """output files whose size or sha256 differs from the manifest"""
+    extra: tuple[str, ...] = ()
+    """files present but not listed in the manifest"""
+    error: str | None = None
+    """why the manifest could not be read (then nothing else was checked)"""
+
+    @property
+    def ok(self) -> bool:
+        """True when the manifest reads and every file matches it exactly."""
+        return self.error is None and not (self.missing or self.mismatched or self.extra)
+
+
+@dataclass(frozen=True)
+class LineageNode:
+    """One artefact in a lineage tree, with its inputs as children (in the manifest's order)."""
+
+    id: str
+    """the artefact id"""
+    kind: str | None
+    """its kind (``None`` when missing or unreadable)"""
+    stage: str | None
+    """the stage that built it (``None`` when missing or unreadable)"""
+    names: tuple[str, ...]
+    """aliases pointing at it, sorted"""
+    status: Literal["ok", "missing", "corrupt"]
+    """``"missing"``: no such artefact in the store; ``"corrupt"``: its manifest cannot be read"""
+    children: tuple[LineageNode, ...] = ()
+    """its input artefacts"""
+
+
+@dataclass(frozen=True)
+class GcReport:
+    """What :meth:`ArtifactStore.gc` removed (or, with ``dry_run``, would remove)."""
+
+    dry_run: bool
+    """True when nothing was actually removed"""
+    artifacts: tuple[str, ...] = ()
+    """ids of unreferenced artefacts (only with ``unnamed=True``)"""
+    tmp: tuple[str, ...] = ()
+    """entries of ``.tmp/`` left by crashed builds"""
+    locks: tuple[str, ...] = ()
+    """lock files in ``.locks/`` not held by any process"""
+    aliases: tuple[str, ...] = ()
+    """alias names whose target artefact does not exist"""
+    scratch: tuple[str, ...] = ()
+    """``.scratch/`` dirs of artefacts that are finished (or removed by this gc)"""
+    bytes_freed: int = 0
+    """total size of the removed files, in bytes"""
+
+    @property
+    def n_removed(self) -> int:
+        """Number of removed entries of every sort."""
+        return sum(
+            len(x) for x in (self.artifacts, self.tmp, self.locks, self.aliases, self.scratch)
+        )
+
+
+# --- locks and small file-system helpers ----------------------------------------------------------
+
+
+def _acquire(path: Path, *, blocking: bool, create: bool = True) -> int | None:
+    """Take an exclusive flock on ``path``; its fd, or ``None`` if held elsewhere (non-blocking)."""
+    if create:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    flags = os.O_RDWR | (os.O_CREAT if create else 0)
+    while True:
+        try:
+            fd = os.open(path, flags, 0o644)
+        except FileNotFoundError:
+            if create:
+                raise
+            return None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+        except BlockingIOError:
+            os.close(fd)
+            return None
+        except BaseException:
+            os.close(fd)
+            raise
+        # gc may have unlinked the file between our open and flock; a lock on an unlinked inode
+        # guards nothing, so retry on the file that the path names now.
+        try:
+            st_path = os.stat(path)
+            st_fd = os.fstat(fd)
+            same = (st_path.st_ino, st_path.st_dev) == (st_fd.st_ino, st_fd.st_dev)
+        except FileNotFoundError:
+            same = False
+        if same:
+            return fd
+        os.close(fd)
+        if not create:
+            return None
+
+
+def _release(fd: int) -> None:
+    os.close(fd)  # closing the only descriptor releases the flock
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_DIRECTORY)
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+def _write_file_synced(path: Path, text: str) -> None:
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write(text)
+        fh.flush()
+        os.fsync(fh.fileno())
+
+
+def _hash_and_sync(path: Path) -> tuple[str, int]:
+    """(sha256, size) of a payload file, flushing it to disk on the way."""
+    digest = hashlib.sha256()
+    n_bytes = 0
+    with open(path, "rb") as fh:
+        while chunk := fh.read(_CHUNK):
+            digest.update(chunk)
+            n_bytes += len(chunk)
+        os.fsync(fh.fileno())
+    return digest.hexdigest(), n_bytes
+
+
+def _tree_bytes(path: Path) -> int:
+    """Total size of the regular files under ``path`` (or of ``path`` itself)."""
+    try:
+        if not path.is_dir() or path.is_symlink():
+            return path.lstat().st_size
+    except OSError:
+        return 0
+    total = 0
+    for dirpath, _dirnames, filenames in os.walk(path):
+        for name in filenames:
+            with contextlib.suppress(OSError):
+                total += os.lstat(os.path.join(dirpath, name)).st_size
+    return total
+
+
+def _remove(path: Path) -> None:
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path, ignore_errors=True)
+    else:
+        with contextlib.suppress(FileNotFoundError):
+            path.unlink()
+
+
+def _list_files(directory: Path) -> list[str]:
+    """Relative posix paths of every file under ``directory``, sorted."""
+    found = []
+    for dirpath, dirnames, filenames in os.walk(directory):
+        dirnames.sort()
+        rel_dir = Path(dirpath).relative_to(directory)
+        for name in filenames:
+            found.append((rel_dir / name).as_posix())
+    return sorted(found)
+
+
+# --- builds ---------------------------------------------------------------------------------------
+
+
+class Build:
+    """A build in progress, as yielded by :meth:`ArtifactStore.build`.
+
+    If ``reused`` is True the artefact already existed: ``manifest`` is set and the caller skips its
+    work. Otherwise the caller writes payload files under ``dir``, sets ``metrics`` (and optionally
+    ``wall_time_s``), and the store commits them when the ``with`` block exits cleanly; ``manifest``
+    is set after that.
+    """
+
+    def __init__(
+        self,
+        *,
+        store: ArtifactStore,
+        id: str,
+        kind: str,
+        stage: str,
+        config: dict[str, Any],
+        inputs: list[str],
+        seed: int | None,
+        command: list[str],
+        tmp_dir: Path | None,
+        manifest: Manifest | None,
+    ) -> None:
+        self.id = id
+        self.kind = kind
+        self.stage = stage
+        self.config = config
+        self.inputs = inputs
+        self.seed = seed
+        self.command = command
+        self.reused = manifest is not None
+        self.manifest: Manifest | None = manifest
+        self.metrics: dict[str, Any] = dict(manifest.metrics) if manifest is not None else {}
+        self.wall_time_s: float | None = None
+        self._store = store
+        self._tmp_dir = tmp_dir
+
+    @property
+    def dir(self) -> Path:
+        """The temp directory to write payload files into (not available on a reused build)."""
+        if self._tmp_dir is None:
+            raise RuntimeError(
+                f"build {self.id} reused a finished artefact; there is nothing to write"
+            )
+        return self._tmp_dir
+
+    @property
+    def scratch(self) -> Path:
+        """``<root>/.scratch/<id>/``, created on first use: checkpoints that survive a crash.
+
+        It is kept when the build fails (a rerun computes the same id and finds it again) and
+        deleted when the build commits.
+        """
+        if self._tmp_dir is None:
+            raise RuntimeError(f"build {self.id} reused a finished artefact; it has no scratch dir")
+        path = self._store._scratch_dir(self.id)
+        path.mkdir(parents=True, exist_ok=True)
+        return path
+
+    def __repr__(self) -> str:
+        return (
+            f"Build(id={self.id!r}, kind={self.kind!r}, stage={self.stage!r}, reused={self.reused})"
+        )
+
+
+# --- the store ------------------------------------------------------------------------------------
+
+
+class ArtifactStore:
+    """An on-disk, content-addressed artefact store rooted at ``root`` (no server, no database).
+
+    Construction only stores the path; directories are created by the first build.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> store = ArtifactStore(tempfile.mkdtemp())
+    >>> with store.build(kind="figure", stage="plot", config={"figure": "fig3"}, inputs=[],
+    ...                  seed=None, command=["eaa", "plot", "fig3"]) as b:
+    ...     if not b.reused:
+    ...         _ = (b.dir / "data.csv").write_text("x,y\\n0,1\\n")
+    ...         b.metrics = {"n_points": 1}
+    >>> store.resolve(b.id, kind="figure").outputs["data.csv"]["bytes"]
+    8
+    """
+
+    def __init__(self, root: str | os.PathLike = DEFAULT_ROOT) -> None:
+        self._root_text = os.fspath(root)
+        self.root = Path(root)
+        """the store's root directory"""
+
+    def __repr__(self) -> str:
+        return f"ArtifactStore({self._root_text!r})"
+
+    # --- paths
+
+    def _show(self, *parts: str) -> str:
+        """A path under the root as the user spelled the root (for messages)."""
+        return os.path.join(self._root_text, *parts)
+
+    @property
+    def _tmp(self) -> Path:
+        return self.root / ".tmp"
+
+    @property
+    def _locks(self) -> Path:
+        return self.root / ".locks"
+
+    @property
+    def _names_dir(self) -> Path:
+        return self.root / ".names"
+
+    def _scratch_dir(self, artifact_id: str) -> Path:
+        return self.root / ".scratch" / artifact_id
+
+    def _lock_path(self, artifact_id: str) -> Path:
+        return self._locks / f"{artifact_id}.lock"
+
+    def _kinds(self) -> list[str]:
+        """Kind directories under the root, sorted (hidden entries and files excluded)."""
+        try:
+            entries = sorted(os.scandir(self.root), key=lambda e: e.name)
+        except (FileNotFoundError, NotADirectoryError):
+            return []
+        return [e.name for e in entries if e.is_dir() and _KIND_RE.fullmatch(e.name)]
+
+    def _scan(self) -> list[tuple[str, str]]:
+        """Every finished artefact as (kind, id), sorted."""
+        found = []
+        for kind in self._kinds():
+            try:
+                entries = os.scandir(self.root / kind)
+            except OSError:
+                continue
+            with entries:
+                found += [
+                    (kind, e.name) for e in entries if e.is_dir() and _ID_RE.fullmatch(e.name)
+                ]
+        return sorted(found)
+
+    def _find(self, artifact_id: str) -> tuple[str, Path] | None:
+        """(kind, directory) of the finished artefact ``artifact_id`` (a full id), if any."""
+        if not _ID_RE.fullmatch(artifact_id):
+            return None
+        for kind in self._kinds():
+            path = self.root / kind / artifact_id
+            if path.is_dir():
+                return kind, path
+        return None
+
+    # --- reading
+
+    def _read_alias(self, name: str) -> str | None:
+        try:
+            text = (self._names_dir / name).read_text(encoding="utf-8").strip()
+        except (OSError, UnicodeDecodeError):
+            return None
+        return text if _ID_RE.fullmatch(text) else None
+
+    def names(self) -> dict[str, str]:
+        """Every alias and the id it points at, sorted by name (dangling aliases included)."""
+        try:
+            entries = sorted(e.name for e in os.scandir(self._names_dir) if e.is_file())
+        except (FileNotFoundError, NotADirectoryError):
+            return {}
+        out = {}
+        for name in entries:
+            if name.startswith("."):
+                continue  # an alias being written (see set_name)
+            target = self._read_alias(name)
+            if target is not None:
+                out[name] = target
+        return out
+
+    def _names_by_id(self) -> dict[str, tuple[str, ...]]:
+        by_id: dict[str, list[str]] = {}
+        for name, target in self.names().items():
+            by_id.setdefault(target, []).append(name)
+        return {k: tuple(sorted(v)) for k, v in by_id.items()}
+
+    def _corrupt(self, artifact_id: str, kind: str, reason: str) -> CorruptArtifactError:
+        where = self._show(kind, artifact_id, MANIFEST_FILE)
+        return CorruptArtifactError(
+            f"artefact {artifact_id}: cannot read {where} ({reason}); run "
+            f"`eaa artifacts verify {artifact_id}` and rebuild it with --force"
+        )
+
+    def _load(self, kind: str, artifact_id: str) -> Manifest:
+        """Read and check the manifest of the artefact at ``<root>/<kind>/<id>/``."""
+        path = self.root / kind / artifact_id / MANIFEST_FILE
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise self._corrupt(artifact_id, kind, "the file is missing") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise self._corrupt(artifact_id, kind, f"unreadable: {exc}") from None
+        try:
+            manifest = Manifest.from_json(text)
+        except json.JSONDecodeError as exc:
+            reason = f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
+            raise self._corrupt(artifact_id, kind, reason) from None
+        except (ValueError, TypeError) as exc:
+            raise self._corrupt(artifact_id, kind, f"not an eaa manifest: {exc}") from None
+        if manifest.id != artifact_id or manifest.kind != kind:
+            reason = f"it describes {manifest.kind} {manifest.id}, not {kind} {artifact_id}"
+            raise self._corrupt(artifact_id, kind, reason)
+        return manifest
+
+    def _with_names(self, manifest: Manifest, by_id: Mapping[str, tuple[str, ...]]) -> Manifest:
+        return dataclasses.replace(manifest, names=by_id.get(manifest.id, ()))
+
+    def _not_found(self, ref: str) -> ArtifactNotFoundError:
+        return ArtifactNotFoundError(
+            f"no artefact {ref!r} in {self._root_text}; list them with `eaa artifacts list`"
+        )
+
+    def _locate(self, ref: str) -> tuple[str, str]:
+        """(kind, id) named by ``ref`` without reading its manifest.
+
+        Precedence: a full id, then an alias, then a unique id prefix of >= 4 hex characters.
+        """
+        if not isinstance(ref, str) or not ref:
+            raise self._not_found(str(ref))
+        found = self._find(ref)
+        if found is not None:
+            return found[0], ref
+        if _NAME_RE.fullmatch(ref) and (self._names_dir / ref).is_file():
+            target = self._read_alias(ref)
+            found = self._find(target) if target is not None else None
+            if found is None:
+                raise ArtifactNotFoundError(
+                    f"alias {ref!r} points at {target or 'an unreadable id'}, which is not in "
+                    f"{self._root_text}; re-point it with `eaa artifacts name` or remove it with "
+                    "`eaa artifacts gc`"
+                )
+            return found[0], target
+        if len(ref) >= MIN_PREFIX and _HEX_RE.fullmatch(ref):
+            matches = [(kind, i) for kind, i in self._scan() if i.startswith(ref)]
+            if len(matches) == 1:
+                return matches[0]
+            if len(matches) > 1:
+                listed = ", ".join(
+                    f"{i} ({kind})" for kind, i in sorted(matches, key=lambda m: m[1])
+                )
+                raise ArtifactNotFoundError(
+                    f"artefact prefix {ref!r} is ambiguous in {self._root_text}: {listed}; "
+                    "pass more characters"
+                )
+        raise self._not_found(ref)
+
+    def resolve(self, ref: str, kind: str | None = None) -> Manifest:
+        """The manifest named by ``ref``: a full id, an alias, or a unique id prefix (>= 4 chars).
+
+        Parameters
+        ----------
+        kind : if given, the artefact must be of this kind (``"teacher"``, ``"tree"``, ...).
+
+        Raises
+        ------
+        ArtifactNotFoundError
+            Nothing matches, the prefix is ambiguous (the message lists the candidates), or an alias
+            points at a missing artefact.
+        WrongArtifactKindError
+            The artefact exists but is of another kind.
+        CorruptArtifactError
+            Its ``manifest.json`` is missing, not valid JSON, or not an eaa manifest.
+        """
+        found_kind, found_id = self._locate(ref)
+        if kind is not None and found_kind != kind:
+            raise WrongArtifactKindError(
+                f"artefact {found_id} is a {found_kind}, not a {kind}; pass a {kind} id "
+                f"(list them with `eaa artifacts list --kind {kind}`)"
+            )
+        return self._with_names(self._load(found_kind, found_id), self._names_by_id())
+
+    def exists(self, artifact_id: str) -> bool:
+        """True if a finished artefact with this full id is in the store."""
+        return self._find(artifact_id) is not None
+
+    def path(self, manifest_or_id: Manifest | str) -> Path:
+        """The directory of a finished artefact (its manifest, or any ref :meth:`resolve` takes)."""
+        if isinstance(manifest_or_id, Manifest):
+            return self.root / manifest_or_id.kind / manifest_or_id.id
+        kind, found_id = self._locate(manifest_or_id)
+        return self.root / kind / found_id
+
+    def file(self, manifest: Manifest | str, relpath: str, *, verify: bool = True) -> Path:
+        """The path of payload ``relpath`` of an artefact, after checking it against the manifest.
+
+        Call this before unpickling or ``torch.load``-ing any payload: a file whose size or sha256
+        differs from its manifest is never handed out (STYLE.md rule 16).
+
+        Parameters
+        ----------
+        verify : re-hash the file (default); False only checks that it exists.
+
+        Raises
+        ------
+        CorruptArtifactError
+            The file is missing, was changed, or is not listed in the manifest.
+        """
+        if not isinstance(manifest, Manifest):
+            manifest = self.resolve(manifest)
+        fix = f"run `eaa artifacts verify {manifest.id}` and rebuild it with --force"
+        entry = manifest.outputs.get(relpath)
+        if entry is None:
+            listed = ", ".join(manifest.outputs) or "none"
+            raise CorruptArtifactError(
+                f"artefact {manifest.id} ({manifest.kind}) has no file {relpath!r} in its manifest "
+                f"(it has: {listed}); {fix}"
+            )
+        path = self.path(manifest) / relpath
+        if not path.is_file():
+            raise CorruptArtifactError(
+                f"artefact {manifest.id}: {relpath} is missing (the file was deleted); {fix}"
+            )
+        if verify:
+            same_size = path.stat().st_size == entry["bytes"]
+            if not same_size or file_sha256(path) != entry["sha256"]:
+                raise CorruptArtifactError(
+                    f"artefact {manifest.id}: {relpath} does not match its manifest sha256 "
+                    f"(the file was changed or damaged); {fix}"
+                )
+        return path
+
+    def list(self, kind: str | None = None) -> list[Manifest]:
+        """Every readable finished artefact (of ``kind`` if given), sorted by (kind, created, id).
+
+        Unreadable manifests are skipped with a warning; :meth:`verify` reports them.
+        """
+        by_id = self._names_by_id()
+        out = []
+        for found_kind, found_id in self._scan():
+            if kind is not None and found_kind != kind:
+                continue
+            try:
+                out.append(self._with_names(self._load(found_kind, found_id), by_id))
+            except CorruptArtifactError as exc:
+                logger.warning("%s", exc)
+        return sorted(out, key=lambda m: (m.kind, m.created_utc, m.id))
+
+    # --- writing
+
+    @contextlib.contextmanager
+    def build(
+        self,
+        *,
+        kind: str,
+        stage: str,
+        config: Mapping[str, Any],
+        inputs: Sequence[str],
+        seed: int | None,
+        command: Sequence[str],
+        force: bool = False,
+    ) -> Iterator[Build]:
+        """Build (or reuse) the artefact of ``stage`` on ``config`` and ``inputs``, atomically.
+
+        The per-id lock is held for the whole ``with`` block, so a second process building the same
+        id waits and then reuses the finished artefact. Payloads are written into a temp dir under
+        ``<root>/.tmp/``; on a clean exit every file there is hashed, ``manifest.json`` is written
+        and the dir is renamed to ``<root>/<kind>/<id>/``. On an exception the temp dir is deleted,
+        nothing appears under ``<kind>/``, and the scratch dir is kept for a resumed build.
+
+        Parameters
+        ----------
+        inputs : input artefacts (ids, unique prefixes or aliases), stored as full ids, in order.
+        seed : the cell seed; when not None it must equal ``config["seed"]`` so that it enters the
+            id.
+        command : argv, recorded for information.
+        force : rebuild even if the artefact exists; the old dir is removed only after the new one
+            is in place (readers may briefly find neither while the two renames happen).
+
+        Raises
+        ------
+        ArtifactNotFoundError, WrongArtifactKindError, CorruptArtifactError
+            An input cannot be resolved or read, or the existing artefact cannot be read (rebuild it
+            with ``force=True``).
+        """
+        if not isinstance(kind, str) or not _KIND_RE.fullmatch(kind):
+            raise ValueError(f"kind must match {_KIND_RE.pattern}; got {kind!r}")
+        if not isinstance(stage, str) or not stage:
+            raise ValueError(f"stage must be a non-empty string; got {stage!r}")
+        if isinstance(inputs, str):
+            raise TypeError("inputs must be a sequence of artefact refs, not one string")
+        if seed is not None and (not isinstance(seed, int) or isinstance(seed, bool)):
+            raise TypeError(f"seed must be an int or None; got {seed!r}")
+        plain_config = _plain(dict(config))
+        if seed is not None and plain_config.get("seed") != seed:
+            raise ValueError(
+                f"seed={seed} must also be config['seed'] (got {plain_config.get('seed')!r}) so "
+                "that it enters the artefact id"
+            )
+        input_ids = [self._locate(ref)[1] for ref in inputs]
+        for ref in input_ids:  # an unreadable input must not silently feed a new artefact
+            found = self._find(ref)
+            if found is None:  # removed (gc) since it was resolved a moment ago
+                raise self._not_found(ref)
+            self._load(found[0], ref)
+        from eaa_cli import __version__
+
+        new_id = artifact_id(stage, plain_config, input_ids, __version__)
+        command_list = [str(a) for a in command]
+
+        logger.debug("build %s (%s %s): waiting for its lock", new_id, kind, stage)
+        lock_fd = _acquire(self._lock_path(new_id), blocking=True)
+        try:
+            existing = self._find(new_id)
+            if existing is not None and not force:
+                manifest = self._with_names(self._load(existing[0], new_id), self._names_by_id())
+                if manifest.kind != kind:
+                    raise WrongArtifactKindError(
+                        f"artefact {new_id} is a {manifest.kind}, not a {kind}; pass a {kind} id "
+                        f"(list them with `eaa artifacts list --kind {kind}`)"
+                    )
+                logger.info("reusing %s %s (%s)", kind, new_id, stage)
+                yield Build(
+                    store=self,
+                    id=new_id,
+                    kind=kind,
+                    stage=stage,
+                    config=plain_config,
+                    inputs=input_ids,
+                    seed=seed,
+                    command=command_list,
+                    tmp_dir=None,
+                    manifest=manifest,
+                )
+                return
+
+            self._tmp.mkdir(parents=True, exist_ok=True)
+            tmp_dir = self._tmp / f"{new_id}.{os.getpid()}.{secrets.token_hex(4)}"
+            tmp_dir.mkdir()
+            build = Build(
+                store=self,
+                id=new_id,
+                kind=kind,
+                stage=stage,
+                config=plain_config,
+                inputs=input_ids,
+                seed=seed,
+                command=command_list,
+                tmp_dir=tmp_dir,
+                manifest=None,
+            )
+            started = time.perf_counter()
+            try:
+                yield build
+                wall_time_s = build.wall_time_s
+                if wall_time_s is None:
+                    wall_time_s = time.perf_counter() - started
+                build.manifest = self._commit(build, tmp_dir, existing, float(wall_time_s))
+            except BaseException:
+                shutil.rmtree(tmp_dir, ignore_errors=True)
+                raise
+            logger.info("built %s %s (%s) in %.1f s", kind, new_id, stage, wall_time_s)
+        finally:
+            _release(lock_fd)
+
+    def _commit(
+        self, build: Build, tmp_dir: Path, existing: tuple[str, Path] | None, wall_time_s: float
+    ) -> Manifest:
+        """Hash the temp dir, write its manifest and rename it into place (the lock is held)."""
+        if (tmp_dir / MANIFEST_FILE).exists():
+            raise ValueError(
+                f"{MANIFEST_FILE} is written by the store; do not create it in Build.dir"
+            )
+        outputs: dict[str, dict[str, Any]] = {}
+        for relpath in _list_files(tmp_dir):
+            path = tmp_dir / relpath
+            if path.is_symlink() or not path.is_file():
+                raise ValueError(f"Build.dir may hold regular files only; {relpath} is not one")
+            sha256, n_bytes = _hash_and_sync(path)
+            outputs[relpath] = {"sha256": sha256, "bytes": n_bytes}
+        manifest = Manifest(
+            schema=MANIFEST_SCHEMA,
+            id=build.id,
+            kind=build.kind,
+            stage=build.stage,
+            config=build.config,
+            inputs=build.inputs,
+            outputs=outputs,
+            metrics=_plain(dict(build.metrics)),
+            seed=build.seed,
+            code=code_info(),
+            libraries=library_versions(),
+            command=build.command,
+            created_utc=_utc_now(),
+            wall_time_s=wall_time_s,
+        )
+        text = manifest.to_json()
+        _write_file_synced(tmp_dir / MANIFEST_FILE, text + "\n")
+        _fsync_dir(tmp_dir)
+
+        final = self.root / build.kind / build.id
+        final.parent.mkdir(parents=True, exist_ok=True)
+        aside = None
+        if existing is not None:  # force: move the old artefact aside, remove it once replaced
+            aside = self._tmp / f"{build.id}.old.{os.getpid()}.{secrets.token_hex(4)}"
+            os.rename(existing[1], aside)
+        try:
+            os.rename(tmp_dir, final)
+        except BaseException:
+            if aside is not None:
+                os.rename(aside, existing[1])
+            raise
+        _fsync_dir(final.parent)
+        if aside is not None:
+            shutil.rmtree(aside, ignore_errors=True)
+        shutil.rmtree(self._scratch_dir(build.id), ignore_errors=True)
+        return self._with_names(Manifest.from_json(text), self._names_by_id())
+
+    def set_name(self, name: str, artifact_id: str) -> None:
+        """Point the alias ``name`` at an artefact (any ref :meth:`resolve` takes); may re-point.
+
+        Raises
+        ------
+        ConfigError
+            ``name`` breaks the naming rule.
+        ArtifactNotFoundError
+            The target does not resolve.
+        """
+        if (
+            not isinstance(name, str)
+            or len(name) > NAME_MAX
+            or not _NAME_RE.fullmatch(name)
+            or _ID_RE.fullmatch(name)
+        ):
+            raise ConfigError(
+                f"an artefact name must be 1-{NAME_MAX} characters from A-Z a-z 0-9 . _ -, not "
+                f"start with '.', and not be 12 lowercase hex characters (an id); got {name!r}."
+            )
+        _kind, target = self._locate(artifact_id)
+        self._names_dir.mkdir(parents=True, exist_ok=True)
+        tmp = self._names_dir / f".{name}.{os.getpid()}.{secrets.token_hex(4)}"
+        try:
+            _write_file_synced(tmp, target + "\n")
+            os.replace(tmp, self._names_dir / name)
+        except BaseException:
+            with contextlib.suppress(FileNotFoundError):
+                tmp.unlink()
+            raise
+        _fsync_dir(self._names_dir)
+        logger.info("name %s -> %s", name, target)
+
+    # --- checking and maintenance
+
+    def _verify_one(self, kind: str, found_id: str) -> VerifyResult:
+        directory = self.root / kind / found_id
+        try:
+            manifest = self._load(kind, found_id)
+        except CorruptArtifactError as exc:
+            return VerifyResult(id=found_id, kind=kind, path=directory, error=str(exc))
+        present = set(_list_files(directory)) - {MANIFEST_FILE}
+        missing, mismatched = [], []
+        for relpath, entry in manifest.outputs.items():
+            path = directory / relpath
+            if not path.is_file():
+                missing.append(relpath)
+            elif path.stat().st_size != entry["bytes"] or file_sha256(path) != entry["sha256"]:
+                mismatched.append(relpath)
+        extra = sorted(present - set(manifest.outputs))
+        return VerifyResult(
+            id=found_id,
+            kind=kind,
+            path=directory,
+            missing=tuple(missing),
+            mismatched=tuple(mismatched),
+            extra=tuple(extra),
+        )
+
+    def verify(self, ref: str | None = None) -> list[VerifyResult]:
+        """Re-hash the outputs of one artefact (``ref``) or of all, against their manifests.
+
+        A bad artefact is reported (missing, mismatched or extra files, an unreadable manifest),
+        never raised.
+
+        Raises
+        ------
+        ArtifactNotFoundError
+            ``ref`` matches no artefact.
+        """
+        targets = [self._locate(ref)] if ref is not None else self._scan()
+        return [self._verify_one(kind, found_id) for kind, found_id in targets]
+
+    def lineage(self, ref: str) -> LineageNode:
+        """The artefact ``ref`` and, recursively, its inputs; missing or unreadable ones marked."""
+        kind, root_id = self._locate(ref)
+        by_id = self._names_by_id()
+
+        def node(node_id: str, path: tuple[str, ...]) -> LineageNode:
+            names = by_id.get(node_id, ())
+            found = self._find(node_id)
+            if found is None:
+                return LineageNode(node_id, None, None, names, "missing")
+            try:
+                manifest = self._load(found[0], node_id)
+            except CorruptArtifactError:
+                return LineageNode(node_id, found[0], None, names, "corrupt")
+            # ids hash their inputs, so a cycle means a hand-edited manifest; cut it there
+            children = tuple(
+                node(i, (*path, node_id)) for i in manifest.inputs if i not in (*path, node_id)
+            )
+            return LineageNode(node_id, manifest.kind, manifest.stage, names, "ok", children)
+
+        return node(root_id, ())
+
+    def gc(self, *, dry_run: bool = False, unnamed: bool = False) -> GcReport:
+        """Remove debris of crashed builds and, optionally, unreferenced artefacts.
+
+        Always: leftover ``.tmp/`` builds (whose id lock is free), lock files no process holds,
+        aliases whose target is gone, and scratch dirs of finished artefacts. With ``unnamed=True``
+        also every artefact that is neither named nor (transitively) an input of a named one.
+        ``README.md`` and anything else the store does not own are left alone; artefacts being
+        built are skipped. Scratch dirs of builds that never finished are kept for their resume.
+
+        Raises
+        ------
+        CorruptArtifactError
+            With ``unnamed=True``, a kept artefact's manifest cannot be read, so its inputs are
+            unknown; nothing is removed.
+        """
+        removed_artifacts: list[str] = []
+        removed_tmp: list[str] = []
+        removed_locks: list[str] = []
+        removed_aliases: list[str] = []
+        removed_scratch: list[str] = []
+        freed = 0
+        pid_tag = f"{os.getpid()}.{secrets.token_hex(4)}"
+        finished = {i: kind for kind, i in self._scan()}
+
+        # --- unreferenced artefacts
+        if unnamed:
+            keep: set[str] = set()
+            stack = [i for i in self.names().values() if i in finished]
+            while stack:
+                current = stack.pop()
+                if current in keep or current not in finished:
+                    continue
+                keep.add(current)
+                stack.extend(self._load(finished[current], current).inputs)
+            for found_id, kind in sorted(finished.items()):
+                if found_id in keep:
+                    continue
+                directory = self.root / kind / found_id
+                size = _tree_bytes(directory)
+                if not dry_run:
+                    fd = _acquire(self._lock_path(found_id), blocking=False)
+                    if fd is None:
+                        logger.info("gc: %s is being built; kept", found_id)
+                        continue
+                    try:
+                        self._tmp.mkdir(parents=True, exist_ok=True)
+                        doomed = self._tmp / f"{found_id}.gc.{pid_tag}"
+                        os.rename(directory, doomed)  # disappears atomically, then is deleted
+                        shutil.rmtree(doomed, ignore_errors=True)
+                    finally:
+                        _release(fd)
+                removed_artifacts.append(found_id)
+                freed += size
+
+        # --- scratch dirs of finished (or just removed) artefacts
+        scratch_root = self.root / ".scratch"
+        for entry in sorted(scratch_root.iterdir()) if scratch_root.is_dir() else []:
+            if entry.name not in finished:
+                continue  # a crashed build's checkpoints: kept for its resume
+            freed_here = self._remove_if_unlocked(entry.name, entry, dry_run)
+            if freed_here is not None:
+                removed_scratch.append(entry.name)
+                freed += freed_here
+
+        # --- leftovers of crashed builds in .tmp (named "<id>.<...>")
+        for entry in sorted(self._tmp.iterdir()) if self._tmp.is_dir() else []:
+            entry_id = entry.name.split(".", 1)[0]
+            if _ID_RE.fullmatch(entry_id):
+                freed_here = self._remove_if_unlocked(entry_id, entry, dry_run)
+            else:
+                freed_here = _tree_bytes(entry)
+                if not dry_run:
+                    _remove(entry)
+            if freed_here is not None:
+                removed_tmp.append(entry.name)
+                freed += freed_here
+
+        # --- aliases pointing at nothing (and alias temp files left by a crash)
+        still_there = set(finished) - set(removed_artifacts)
+        if self._names_dir.is_dir():
+            now = time.time()
+            for entry in sorted(self._names_dir.iterdir()):
+                if entry.name.startswith("."):
+                    with contextlib.suppress(OSError):
+                        if now - entry.lstat().st_mtime > _ALIAS_TMP_MAX_AGE_S and not dry_run:
+                            _remove(entry)
+                    continue
+                if self._read_alias(entry.name) in still_there:
+                    continue
+                if not dry_run:
+                    _remove(entry)
+                removed_aliases.append(entry.name)
+
+        # --- lock files nobody holds
+        for entry in sorted(self._locks.iterdir()) if self._locks.is_dir() else []:
+            if entry.is_symlink() or not entry.is_file():
+                continue
+            if dry_run:
+                if self._held(entry):
+                    continue
+            else:
+                fd = _acquire(entry, blocking=False, create=False)
+                if fd is None:
+                    continue
+                try:  # unlink while holding it; builders re-check the inode after locking
+                    entry.unlink()
+                except FileNotFoundError:
+                    pass
+                finally:
+                    _release(fd)
+            removed_locks.append(entry.name)
+
+        report = GcReport(
+            dry_run=dry_run,
+            artifacts=tuple(removed_artifacts),
+            tmp=tuple(removed_tmp),
+            locks=tuple(removed_locks),
+            aliases=tuple(removed_aliases),
+            scratch=tuple(removed_scratch),
+            bytes_freed=freed,
+        )
+        logger.info(
+            "gc%s: %d entries, %d bytes", " (dry run)" if dry_run else "", report.n_removed, freed
+        )
+        return report
+
+    def _held(self, lock: Path) -> bool:
+        """True if some open file description holds the flock on ``lock`` (never creates it)."""
+        try:
+            fd = os.open(lock, os.O_RDWR)
+        except FileNotFoundError:
+            return False
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return True
+        finally:
+            os.close(fd)
+        return False
+
+    def _remove_if_unlocked(self, artifact_id: str, entry: Path, dry_run: bool) -> int | None:
+        """Remove ``entry`` unless a build of ``artifact_id`` holds its lock; its size, or None."""
+        if dry_run:
+            return None if self._held(self._lock_path(artifact_id)) else _tree_bytes(entry)
+        # holding the lock keeps a new build of this id from starting while we delete; a lock file
+        # created here is removed by the stale-lock pass that follows
+        fd = _acquire(self._lock_path(artifact_id), blocking=False)
+        if fd is None:
+            return None
+        try:
+            size = _tree_bytes(entry)
+            _remove(entry)
+            return size
+        finally:
+            _release(fd)
