@@ -1,0 +1,583 @@
+"""The ``eaa`` command line: one thin command per stage, plus store, log and env inspection.
+
+Each command parses its options, builds a stage config, calls one stage function and renders the
+result with rich (or prints one JSON document with ``--json``). User errors
+(:class:`eaa_cli.errors.EaaError`) become ``error: <message>`` on stderr and exit code 1; typer's
+usage errors keep exit code 2. Set ``EAA_DEBUG=1`` to see the traceback of a user error.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import logging
+import os
+import sys
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
+
+import typer
+from rich.console import Console
+from rich.logging import RichHandler
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+from rich.tree import Tree
+
+from eaa_cli import __version__
+from eaa_cli.errors import EaaError
+
+__all__ = ["app", "main"]
+
+console = Console()
+err_console = Console(stderr=True)
+
+app = typer.Typer(
+    name="eaa",
+    no_args_is_help=True,
+    rich_markup_mode="rich",
+    pretty_exceptions_show_locals=False,
+    help="Explainable Action Advising: train teachers, distill them, advise students, plot.",
+)
+artifacts_app = typer.Typer(no_args_is_help=True, help="Inspect and manage the artefact store.")
+logs_app = typer.Typer(
+    no_args_is_help=True, help="Read the event logs (events.mcap) of stored runs."
+)
+envs_app = typer.Typer(no_args_is_help=True, help="The registered environments.")
+app.add_typer(artifacts_app, name="artifacts")
+app.add_typer(logs_app, name="logs")
+app.add_typer(envs_app, name="envs")
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+# --- shared option types (declared once) ----------------------------------------------------------
+JsonOpt = Annotated[bool, typer.Option("--json", help="Print one JSON document on stdout.")]
+SeedOpt = Annotated[int, typer.Option("--seed", min=0, help="Seed every random draw derives from.")]
+NameOpt = Annotated[
+    str | None,
+    typer.Option("--name", help="Alias for the new artefact (usable instead of its id)."),
+]
+ForceOpt = Annotated[bool, typer.Option("--force", help="Rebuild even if the artefact exists.")]
+RefArg = Annotated[str, typer.Argument(help="Artefact id, unique id prefix, or alias name.")]
+
+
+def _user_errors(fn: F) -> F:
+    """Turn EaaError into one line on stderr and exit code 1 (a traceback with EAA_DEBUG=1)."""
+
+    @functools.wraps(fn)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        try:
+            return fn(*args, **kwargs)
+        except EaaError as exc:
+            if os.environ.get("EAA_DEBUG"):
+                raise
+            err_console.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
+            raise typer.Exit(code=1) from None
+        except KeyboardInterrupt:
+            err_console.print("interrupted; a resumable command continues with --resume")
+            raise typer.Exit(code=130) from None
+
+    return wrapper  # type: ignore[return-value]
+
+
+def _store(ctx: typer.Context):
+    from eaa_cli.store import ArtifactStore
+
+    return ArtifactStore(ctx.obj["store"])
+
+
+def _print_json(obj: Any) -> None:
+    sys.stdout.write(json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")
+
+
+def _manifest_dict(manifest) -> dict[str, Any]:
+    return {**json.loads(manifest.to_json()), "names": list(manifest.names)}
+
+
+def _version(value: bool) -> None:
+    if value:
+        console.print(f"eaa {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    ctx: typer.Context,
+    store: Annotated[
+        Path,
+        typer.Option(
+            "--store", envvar="EAA_STORE", help="Artefact store directory.", show_default=True
+        ),
+    ] = Path("artifacts"),
+    verbose: Annotated[bool, typer.Option("--verbose", "-v", help="Log progress details.")] = False,
+    version: Annotated[
+        bool, typer.Option("--version", callback=_version, is_eager=True, help="Show the version.")
+    ] = False,
+) -> None:
+    """Explainable Action Advising (Guo et al., ICRA 2023) as a toolkit."""
+    logging.basicConfig(
+        level=logging.INFO if verbose else logging.WARNING,
+        format="%(message)s",
+        handlers=[RichHandler(console=err_console, show_path=False)],
+        force=True,
+    )
+    ctx.obj = {"store": store}
+
+
+# --- envs -----------------------------------------------------------------------------------------
+@envs_app.command("list")
+@_user_errors
+def envs_list(
+    as_json: JsonOpt = False,
+    features: Annotated[bool, typer.Option("--features", help="Also list feature names.")] = False,
+) -> None:
+    """List the registered environments with their spaces and feature names.
+
+    Example: eaa envs list --features
+    """
+    from eaa_cli.envs import list_envs, make
+
+    rows = []
+    for env_spec in list_envs():
+        env = make(env_spec.id)
+        rows.append(
+            {
+                "id": env_spec.id,
+                "description": env_spec.description,
+                "agents": list(env.possible_agents),
+                "obs_dim": env.obs_dim,
+                "state_dim": env.state_dim,
+                "n_actions": env.n_actions,
+                "action_names": list(env.action_names),
+                "episode_limit": env.config.episode_limit,
+                "feature_names": list(env.feature_names),
+            }
+        )
+    if as_json:
+        _print_json(rows)
+        return
+    table = Table(title="registered environments")
+    for col in ("id", "agents", "obs", "state", "actions", "limit", "description"):
+        table.add_column(col)
+    for r in rows:
+        table.add_row(
+            r["id"],
+            ", ".join(r["agents"]),
+            str(r["obs_dim"]),
+            str(r["state_dim"]),
+            f"{r['n_actions']}: {', '.join(r['action_names'])}",
+            str(r["episode_limit"]),
+            r["description"],
+        )
+    console.print(table)
+    if features:
+        for r in rows:
+            console.print(f"[bold]{r['id']}[/bold] features:")
+            for i, name in enumerate(r["feature_names"]):
+                console.print(f"  {i:3d}  {name}")
+
+
+# --- train-teacher --------------------------------------------------------------------------------
+@app.command("train-teacher")
+@_user_errors
+def train_teacher_cmd(
+    ctx: typer.Context,
+    env: Annotated[
+        str, typer.Option("--env", help="Registered env id (eaa envs list).")
+    ] = "usar-4room",
+    episodes: Annotated[int, typer.Option("--episodes", min=1, help="Training episodes.")] = 16000,
+    seed: SeedOpt = 0,
+    name: NameOpt = None,
+    eval_every: Annotated[
+        int, typer.Option("--eval-every", min=1, help="Episodes between greedy evaluations.")
+    ] = 200,
+    eval_episodes: Annotated[
+        int, typer.Option("--eval-episodes", min=1, help="Episodes per evaluation.")
+    ] = 50,
+    resume: Annotated[
+        bool, typer.Option("--resume", help="Continue an interrupted run from its checkpoint.")
+    ] = False,
+    checkpoint_every: Annotated[
+        int, typer.Option("--checkpoint-every", min=1, help="Episodes between checkpoints.")
+    ] = 500,
+    force: ForceOpt = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Train a COMA teacher team from scratch and store it as a teacher artefact.
+
+    Examples: eaa train-teacher --env usar-4room --episodes 16000 --name teacher-4room ;
+    eaa train-teacher --env usar-14room --episodes 40000 --eval-every 1000 --resume
+    """
+    from eaa_cli.stages.train_teacher import TrainTeacherConfig, train_teacher
+
+    config = TrainTeacherConfig(
+        env=env, episodes=episodes, seed=seed, eval_every=eval_every, eval_episodes=eval_episodes
+    )
+    store = _store(ctx)
+    columns = [
+        TextColumn("[bold]train-teacher[/bold] {task.fields[env]}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn(
+            "ε {task.fields[eps]:.3f}  recent {task.fields[recent]:.2f}  eval {task.fields[ev]}"
+        ),
+        TimeElapsedColumn(),
+    ]
+    with Progress(
+        *columns,
+        console=err_console,
+        transient=True,
+        disable=as_json or not err_console.is_terminal,
+    ) as bar:
+        task = bar.add_task("train", total=episodes, env=env, eps=0.5, recent=0.0, ev="-")
+
+        def on_progress(p) -> None:
+            fields = {"eps": p.epsilon, "recent": p.recent_return}
+            if p.eval_return is not None:
+                fields["ev"] = f"{p.eval_return:.2f}"
+            bar.update(task, completed=p.episode, **fields)
+
+        manifest = train_teacher(
+            config,
+            store,
+            name=name,
+            force=force,
+            resume=resume,
+            checkpoint_every=checkpoint_every,
+            command=["eaa", *sys.argv[1:]],
+            progress=on_progress,
+        )
+    _render_manifest_summary(manifest, store, as_json, title="teacher")
+
+
+def _render_manifest_summary(manifest, store, as_json: bool, *, title: str) -> None:
+    if as_json:
+        _print_json(_manifest_dict(manifest))
+        return
+    table = Table(title=f"{title} {manifest.id}")
+    table.add_column("field")
+    table.add_column("value")
+    table.add_row("id", manifest.id)
+    manifest = store.resolve(manifest.id)  # re-read so aliases set by the stage show
+    if manifest.names:
+        table.add_row("names", ", ".join(sorted(manifest.names)))
+    table.add_row("stage", manifest.stage)
+    table.add_row("env", str(manifest.config.get("env", "-")))
+    for key, value in manifest.metrics.items():
+        table.add_row(key, f"{value:.3f}" if isinstance(value, float) else str(value))
+    if manifest.wall_time_s is not None:
+        table.add_row("wall time", f"{manifest.wall_time_s:.1f} s")
+    table.add_row("path", str(store.path(manifest)))
+    console.print(table)
+    console.print(manifest.id)
+
+
+# --- evaluate -------------------------------------------------------------------------------------
+@app.command("evaluate")
+@_user_errors
+def evaluate_cmd(
+    ctx: typer.Context,
+    ref: RefArg,
+    env: Annotated[
+        str | None, typer.Option("--env", help="Env to act in (default: the artefact's own).")
+    ] = None,
+    episodes: Annotated[int, typer.Option("--episodes", min=1, help="Greedy episodes.")] = 100,
+    seed: SeedOpt = 0,
+    as_json: JsonOpt = False,
+) -> None:
+    """Run a stored teacher (or student) greedily and print mean/std return.
+
+    Example: eaa evaluate demo-teacher --env usar-4room --episodes 300
+    """
+    from eaa_cli.stages.evaluate import evaluate_artifact
+
+    report = evaluate_artifact(_store(ctx), ref, env=env, n_episodes=episodes, seed=seed)
+    if as_json:
+        _print_json(report.to_dict())
+        return
+    table = Table(title=f"greedy evaluation of {report.kind} {report.artifact_id}")
+    for col in ("env", "episodes", "mean", "std", "min", "max"):
+        table.add_column(col)
+    table.add_row(
+        report.env,
+        str(report.n_episodes),
+        f"{report.mean_return:.3f}",
+        f"{report.std_return:.3f}",
+        f"{report.min_return:.1f}",
+        f"{report.max_return:.1f}",
+    )
+    console.print(table)
+
+
+# --- import-legacy-teacher ------------------------------------------------------------------------
+@app.command("import-legacy-teacher")
+@_user_errors
+def import_legacy_cmd(
+    ctx: typer.Context,
+    path: Annotated[
+        Path,
+        typer.Argument(
+            exists=True,
+            file_okay=False,
+            help="Directory with rnn_params.pkl and critic_params.pkl.",
+        ),
+    ],
+    env: Annotated[str, typer.Option("--env", help="Env the weights act in.")] = (
+        "usar-4room-norubble"
+    ),
+    name: NameOpt = None,
+    eval_episodes: Annotated[int, typer.Option("--eval-episodes", min=1)] = 300,
+    force: ForceOpt = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Store the original authors' COMA weights as a teacher artefact.
+
+    Example: eaa import-legacy-teacher
+    ../shared/reference/usar_legacy_teachers/Simple_4_Room/no_rubble --env usar-4room-norubble
+    --name legacy-norubble
+    """
+    from eaa_cli.stages.import_legacy import ImportLegacyConfig, import_legacy_teacher
+
+    config = ImportLegacyConfig(path=path, env=env, eval_episodes=eval_episodes)
+    store = _store(ctx)
+    manifest = import_legacy_teacher(
+        config, store, name=name, force=force, command=["eaa", *sys.argv[1:]]
+    )
+    _render_manifest_summary(manifest, store, as_json, title="legacy teacher")
+
+
+# --- artifacts ------------------------------------------------------------------------------------
+@artifacts_app.command("list")
+@_user_errors
+def artifacts_list(
+    ctx: typer.Context,
+    kind: Annotated[str | None, typer.Option("--kind", help="Only this kind.")] = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """List stored artefacts.
+
+    Example: eaa artifacts list --kind teacher
+    """
+    store = _store(ctx)
+    manifests = store.list(kind)
+    if as_json:
+        _print_json(
+            [
+                {
+                    "id": m.id,
+                    "kind": m.kind,
+                    "stage": m.stage,
+                    "names": sorted(m.names),
+                    "created_utc": m.created_utc,
+                    "metrics": m.metrics,
+                }
+                for m in manifests
+            ]
+        )
+        return
+    table = Table(title=f"artefacts in {store.root}")
+    for col in ("id", "kind", "stage", "names", "env", "created (UTC)"):
+        table.add_column(col)
+    for m in manifests:
+        table.add_row(
+            m.id,
+            m.kind,
+            m.stage,
+            ", ".join(sorted(m.names)),
+            str(m.config.get("env", "")),
+            m.created_utc,
+        )
+    console.print(table)
+
+
+@artifacts_app.command("show")
+@_user_errors
+def artifacts_show(ctx: typer.Context, ref: RefArg, as_json: JsonOpt = False) -> None:
+    """Show one artefact's manifest.
+
+    Example: eaa artifacts show demo-teacher
+    """
+    manifest = _store(ctx).resolve(ref)
+    if as_json:
+        _print_json(_manifest_dict(manifest))
+        return
+    console.print_json(json.dumps(_manifest_dict(manifest), default=str))
+
+
+@artifacts_app.command("verify")
+@_user_errors
+def artifacts_verify(
+    ctx: typer.Context,
+    ref: Annotated[str | None, typer.Argument(help="One artefact (default: all).")] = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Re-hash artefact payloads against their manifests; exit 1 if any is damaged.
+
+    Example: eaa artifacts verify demo-teacher
+    """
+    results = _store(ctx).verify(ref)
+    bad = [r for r in results if not r.ok]
+    if as_json:
+        _print_json([{**asdict(r), "ok": r.ok, "problems": _problems(r)} for r in results])
+    else:
+        for r in results:
+            status = "[green]ok[/green]" if r.ok else "[red]DAMAGED[/red]"
+            console.print(f"{r.kind}/{r.id}  {status}  {'; '.join(_problems(r))}")
+        console.print(f"{len(results) - len(bad)} ok, {len(bad)} damaged")
+    if bad:
+        raise typer.Exit(code=1)
+
+
+def _problems(result) -> list[str]:
+    problems = [f"missing {f}" for f in result.missing]
+    problems += [f"sha256 mismatch {f}" for f in result.mismatched]
+    problems += [f"unexpected file {f}" for f in result.extra]
+    return problems + ([result.error] if result.error else [])
+
+
+@artifacts_app.command("lineage")
+@_user_errors
+def artifacts_lineage(ctx: typer.Context, ref: RefArg, as_json: JsonOpt = False) -> None:
+    """Show what an artefact was built from, recursively.
+
+    Example: eaa artifacts lineage demo-teacher
+    """
+    node = _store(ctx).lineage(ref)
+    if as_json:
+        _print_json(asdict(node))
+        return
+
+    def label(n) -> str:
+        name = f" ({', '.join(n.names)})" if getattr(n, "names", None) else ""
+        missing = f" [red]{n.status}[/red]" if n.status != "ok" else ""
+        return f"{n.kind or '?'} {n.id}{name} — {n.stage or ''}{missing}"
+
+    def add(tree: Tree, n) -> None:
+        for child in n.children:
+            add(tree.add(label(child)), child)
+
+    root = Tree(label(node))
+    add(root, node)
+    console.print(root)
+
+
+@artifacts_app.command("gc")
+@_user_errors
+def artifacts_gc(
+    ctx: typer.Context,
+    dry_run: Annotated[bool, typer.Option("--dry-run", help="Only say what would go.")] = False,
+    unnamed: Annotated[
+        bool,
+        typer.Option("--unnamed", help="Also remove artefacts no alias (transitively) needs."),
+    ] = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Remove leftover temp builds, stale locks, dangling aliases (and with --unnamed, orphans).
+
+    Example: eaa artifacts gc --unnamed --dry-run
+    """
+    report = _store(ctx).gc(dry_run=dry_run, unnamed=unnamed)
+    data = asdict(report)
+    if as_json:
+        _print_json(data)
+        return
+    verb = "would remove" if dry_run else "removed"
+    for key, items in data.items():
+        if isinstance(items, (list, tuple)):
+            console.print(f"{verb} {len(items)} {key.replace('_', ' ')}")
+            for item in items:
+                console.print(f"  {item}")
+
+
+# --- logs -----------------------------------------------------------------------------------------
+def _action_names(ctx: typer.Context, ref: str) -> list[str] | None:
+    store = _store(ctx)
+    manifest = store.resolve(ref)
+    if "teacher.json" in manifest.outputs:
+        return json.loads(store.file(manifest, "teacher.json").read_text()).get("action_names")
+    return None
+
+
+def _events_path(ctx: typer.Context, ref: str) -> Path:
+    store = _store(ctx)
+    manifest = store.resolve(ref)
+    if "events.mcap" not in manifest.outputs:
+        from eaa_cli.errors import WrongArtifactKindError
+
+        raise WrongArtifactKindError(
+            f"artefact {manifest.id} ({manifest.kind}) has no event log; pass a teacher or run id"
+        )
+    return store.file(manifest, "events.mcap")
+
+
+@logs_app.command("summary")
+@_user_errors
+def logs_summary(ctx: typer.Context, run: RefArg, as_json: JsonOpt = False) -> None:
+    """Summarise a run's event log: counts per channel, returns, evaluations, advice.
+
+    Example: eaa logs summary demo-teacher
+    """
+    from eaa_cli.events import summarize
+
+    summary = summarize(_events_path(ctx, run))
+    if as_json:
+        _print_json(summary)
+        return
+    table = Table(title=f"event log of {run}")
+    table.add_column("item")
+    table.add_column("value")
+    for key, value in summary.items():
+        if isinstance(value, dict):
+            value = ", ".join(f"{k}: {_fmt(v)}" for k, v in value.items()) or "-"
+        table.add_row(key, _fmt(value))
+    console.print(table)
+
+
+def _fmt(value: Any) -> str:
+    return f"{value:.3f}" if isinstance(value, float) else str(value)
+
+
+@logs_app.command("show")
+@_user_errors
+def logs_show(
+    ctx: typer.Context,
+    run: RefArg,
+    episode: Annotated[int | None, typer.Option("--episode", help="Only this episode.")] = None,
+    agent: Annotated[str | None, typer.Option("--agent", help="Only this agent.")] = None,
+    channel: Annotated[
+        str | None, typer.Option("--channel", help="Only this channel, e.g. /advice or advice.")
+    ] = None,
+    limit: Annotated[int, typer.Option("--limit", min=1, help="At most this many events.")] = 200,
+    as_json: JsonOpt = False,
+) -> None:
+    """Print a run's events one per line, with feature names.
+
+    Example: eaa logs show demo-teacher --channel eval
+    """
+    from eaa_cli.events import format_event, read_events
+
+    topics = [channel] if channel is not None else None
+    events = []
+    for topic, event in read_events(
+        _events_path(ctx, run), topics=topics, episode=episode, agent=agent
+    ):
+        events.append((topic, event))
+        if len(events) >= limit:
+            break
+    if as_json:
+        _print_json([{"topic": t, **e} for t, e in events])
+        return
+    action_names = _action_names(ctx, run)
+    for topic, event in events:
+        line = format_event(topic, event, action_names=action_names)
+        console.print(f"{topic:13s} {line}", markup=False, highlight=False, soft_wrap=True)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()
+
+
+if __name__ == "__main__":
+    main()

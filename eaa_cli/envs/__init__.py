@@ -1,0 +1,172 @@
+"""The environment registry: env ids -> (env class, config class, default settings).
+
+Gymnasium-style ``register`` / ``make``: every env id a user can type resolves here.
+``make(id, **overrides)`` builds the registered config with ``overrides`` applied to its fields
+(validated by the config's ``__post_init__``) and passes it to the env's entry point. Entry
+points are ``"module:attr"`` strings, imported on first use, so this module imports no env code
+and new env families (pacman, hfo) only add ``register(...)`` lines.
+
+Entry-point contract: ``config_entry_point`` is a dataclass whose fields are the user-settable
+options; ``entry_point(config, *, render_mode=None)`` returns the env.
+
+Examples
+--------
+>>> from eaa_cli.envs import make
+>>> env = make("usar-4room", n_rubble=0)
+>>> env.config.n_rubble, env.obs_dim
+(0, 16)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import importlib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+from eaa_cli.errors import ConfigError
+from eaa_cli.registry import Registry
+
+__all__ = ["EnvSpec", "ENVS", "register", "make", "spec", "list_envs"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class EnvSpec:
+    """One registered env id: where its env and config live and the defaults it sets."""
+
+    id: str
+    """the name users type, e.g. "usar-4room" (family prefix, then the variant)"""
+    entry_point: str | Callable[..., Any]
+    """env class or factory, or a ``"module:attr"`` string for it; called as
+    ``entry_point(config, render_mode=...)``"""
+    config_entry_point: str | type
+    """config dataclass, or a ``"module:attr"`` string for it; its fields are the valid overrides"""
+    kwargs: Mapping[str, Any] = field(default_factory=dict)
+    """config field values this id sets (on top of the config's own defaults)"""
+    description: str = ""
+    """one line for listings (``eaa envs``)"""
+    family: str = ""
+    """env family, e.g. usar, pacman or hfo"""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "kwargs", MappingProxyType(dict(self.kwargs)))
+
+    @property
+    def config_cls(self) -> type:
+        """The config dataclass (imported on first use)."""
+        return _load(self.config_entry_point)
+
+    @property
+    def env_factory(self) -> Callable[..., Any]:
+        """The env class or factory (imported on first use)."""
+        return _load(self.entry_point)
+
+    @property
+    def option_names(self) -> tuple[str, ...]:
+        """Names of the config fields that ``make`` accepts as overrides."""
+        return tuple(f.name for f in dataclasses.fields(self.config_cls))
+
+
+ENVS: Registry[EnvSpec] = Registry("env id")
+"""All registered env ids, in registration order."""
+
+
+def _load(target: str | Any) -> Any:
+    if not isinstance(target, str):
+        return target
+    module_name, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module_name), attr)
+
+
+def register(env_spec: EnvSpec) -> EnvSpec:
+    """Add an env id (a duplicate id is a programming error and raises ``ValueError``)."""
+    return ENVS.register(env_spec.id, env_spec)
+
+
+def spec(env_id: str) -> EnvSpec:
+    """The spec of ``env_id``.
+
+    Raises
+    ------
+    UnknownNameError
+        ``env_id`` is not registered (the message suggests the closest id).
+    """
+    return ENVS.get(env_id)
+
+
+def list_envs() -> list[EnvSpec]:
+    """Every registered spec, in registration order."""
+    return [env_spec for _, env_spec in ENVS.items()]
+
+
+def make(env_id: str, *, render_mode: str | None = None, **overrides: Any) -> Any:
+    """Build the env registered as ``env_id``, with config fields updated by ``overrides``.
+
+    Raises
+    ------
+    UnknownNameError
+        ``env_id`` is not registered.
+    ConfigError
+        an override names no config field, or a value is out of range.
+    """
+    env_spec = spec(env_id)
+    valid = env_spec.option_names
+    for name in overrides:
+        if name not in valid:
+            close = difflib.get_close_matches(name, valid, n=1)
+            hint = f" Did you mean {close[0]!r}?" if close else ""
+            raise ConfigError(
+                f"unknown option {name!r} for env {env_id!r}.{hint} Valid: {', '.join(valid)}"
+            )
+    config = env_spec.config_cls(**{**env_spec.kwargs, **overrides})
+    return env_spec.env_factory(config, render_mode=render_mode)
+
+
+# --- registrations ------------------------------------------------------------------------------
+
+_USAR_ENV = "eaa_cli.envs.usar:UsarEnv"
+_USAR_CONFIG = "eaa_cli.envs.usar:UsarConfig"
+
+register(
+    EnvSpec(
+        id="usar-4room",
+        entry_point=_USAR_ENV,
+        config_entry_point=_USAR_CONFIG,
+        kwargs={"layout": "4room", "n_victims": 1, "n_rubble": None, "episode_limit": 15},
+        description="USAR 2x2 rooms, medic + engineer, rubble in all 4 rooms, 1 buried victim",
+        family="usar",
+    )
+)
+register(
+    EnvSpec(
+        id="usar-4room-norubble",
+        entry_point=_USAR_ENV,
+        config_entry_point=_USAR_CONFIG,
+        kwargs={"layout": "4room", "n_victims": 1, "n_rubble": 0, "episode_limit": 15},
+        description="USAR 2x2 rooms, no rubble, 1 victim (transfer source)",
+        family="usar",
+    )
+)
+register(
+    EnvSpec(
+        id="usar-4room-rubble3",
+        entry_point=_USAR_ENV,
+        config_entry_point=_USAR_CONFIG,
+        kwargs={"layout": "4room", "n_victims": 1, "n_rubble": 3, "episode_limit": 15},
+        description="USAR 2x2 rooms, rubble in 3 rooms, 1 buried victim (transfer target)",
+        family="usar",
+    )
+)
+register(
+    EnvSpec(
+        id="usar-14room",
+        entry_point=_USAR_ENV,
+        config_entry_point=_USAR_CONFIG,
+        kwargs={"layout": "14room", "n_victims": 2, "n_rubble": None, "episode_limit": 50},
+        description="USAR 12 rooms + 2 hallways, rubble in all 12 rooms, 2 buried victims",
+        family="usar",
+    )
+)

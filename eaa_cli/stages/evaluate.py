@@ -1,0 +1,111 @@
+"""Stage ``evaluate``: run a stored policy greedily on an env and report its returns.
+
+Reads: a ``teacher`` artefact (later issues add ``tree`` and ``run`` students). Writes nothing: an
+evaluation is cheap and is printed, not stored. Evaluation is clean: no exploration, no teacher, the
+greedy action among the available ones.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from eaa_cli.envs import make
+from eaa_cli.errors import ConfigError, WrongArtifactKindError
+from eaa_cli.learners.coma import evaluate as coma_evaluate
+from eaa_cli.seeding import child_seed
+from eaa_cli.stages.teachers import load_teacher
+from eaa_cli.store import ArtifactStore, Manifest
+
+__all__ = ["EvalReport", "evaluate_artifact", "check_compatible"]
+
+
+@dataclass(frozen=True)
+class EvalReport:
+    """Greedy returns of one artefact on one env."""
+
+    artifact_id: str
+    kind: str
+    env: str
+    n_episodes: int
+    seed: int
+    mean_return: float
+    std_return: float
+    min_return: float
+    max_return: float
+    returns: list[float]
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+def check_compatible(
+    manifest: Manifest, trained_on: str, model_dims: tuple[int, int], env, env_id: str
+):
+    """Raise ConfigError when a policy's observation/action sizes do not fit ``env``."""
+    obs_dim, n_actions = model_dims
+    if (env.obs_dim, env.n_actions) != (obs_dim, n_actions):
+        raise ConfigError(
+            f"{manifest.kind} {manifest.id} was trained on {trained_on} (obs {obs_dim}, "
+            f"{n_actions} actions) and cannot act in {env_id} (obs {env.obs_dim}, {env.n_actions} actions); "
+            f"pass an --env with the same layout"
+        )
+
+
+def _evaluate_teacher(
+    store: ArtifactStore, ref: str, env_id: str | None, n_episodes: int, seed: int
+):
+    teacher = load_teacher(store, ref)
+    env_id = env_id or teacher.env_id
+    overrides = teacher.env_overrides if env_id == teacher.env_id else {}
+    env = make(env_id, **overrides)
+    check_compatible(
+        teacher.manifest,
+        teacher.env_id,
+        (teacher.learner.obs_dim, teacher.learner.n_actions),
+        env,
+        env_id,
+    )
+    returns = coma_evaluate(env, teacher.learner, n_episodes=n_episodes, seed=seed, greedy=True)
+    return teacher.manifest, env_id, returns
+
+
+EVALUATORS: dict[str, Callable] = {"teacher": _evaluate_teacher}
+
+
+def evaluate_artifact(
+    store: ArtifactStore,
+    ref: str,
+    *,
+    env: str | None = None,
+    n_episodes: int = 100,
+    seed: int = 0,
+) -> EvalReport:
+    """Evaluate the artefact ``ref`` greedily for ``n_episodes`` on ``env`` (default: its own)."""
+    if n_episodes < 1:
+        raise ConfigError(f"'episodes' must be an int >= 1; got {n_episodes}.")
+    torch.set_num_threads(1)
+    manifest = store.resolve(ref)
+    evaluator = EVALUATORS.get(manifest.kind)
+    if evaluator is None:
+        raise WrongArtifactKindError(
+            f"artefact {manifest.id} is a {manifest.kind}, which cannot be evaluated; pass one of "
+            f"the kinds {', '.join(EVALUATORS)} (list them with `eaa artifacts list`)"
+        )
+    manifest, env_id, returns = evaluator(store, ref, env, n_episodes, child_seed(seed, "evaluate"))
+    returns = np.asarray(returns, dtype=float)
+    return EvalReport(
+        artifact_id=manifest.id,
+        kind=manifest.kind,
+        env=env_id,
+        n_episodes=n_episodes,
+        seed=seed,
+        mean_return=float(returns.mean()),
+        std_return=float(returns.std()),
+        min_return=float(returns.min()),
+        max_return=float(returns.max()),
+        returns=[float(r) for r in returns],
+    )

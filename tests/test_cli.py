@@ -1,0 +1,235 @@
+"""The `eaa` command line: happy paths, --json, and one-line errors for bad input (typer CliRunner)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from eaa_cli.cli import app
+from eaa_cli.store import ArtifactStore
+
+runner = CliRunner()
+REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference"
+LEGACY_4ROOM = REFERENCE / "usar_legacy_teachers" / "Simple_4_Room"
+
+TINY = ["--env", "usar-4room-norubble", "--episodes", "30", "--eval-every", "10"]
+TINY += ["--eval-episodes", "5", "--seed", "3"]
+
+
+def invoke(store: Path, *args: str):
+    return runner.invoke(app, ["--store", str(store), *args])
+
+
+def store_contents(store: Path) -> list[str]:
+    if not store.exists():
+        return []
+    return sorted(str(p.relative_to(store)) for p in store.rglob("*") if ".locks" not in p.parts)
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> tuple[Path, str]:
+    store = tmp_path_factory.mktemp("store")
+    result = invoke(store, "train-teacher", *TINY, "--name", "tiny", "--json")
+    assert result.exit_code == 0, result.output
+    manifest = json.loads(result.stdout)
+    return store, manifest["id"]
+
+
+def test_train_teacher_json_manifest(trained) -> None:
+    store, teacher_id = trained
+    manifest = ArtifactStore(store).resolve("tiny", kind="teacher")
+    assert manifest.id == teacher_id
+    assert manifest.stage == "train-teacher"
+    assert manifest.config["episodes"] == 30 and manifest.config["env"] == "usar-4room-norubble"
+    assert set(manifest.outputs) == {"policy.pt", "teacher.json", "curve.json", "events.mcap"}
+    curve = json.loads(ArtifactStore(store).file(manifest, "curve.json").read_text())
+    assert [p["episode"] for p in curve] == [0, 10, 20, 30]
+    assert manifest.metrics["final_eval_mean"] == curve[-1]["mean_return"]
+
+
+def test_train_teacher_rerun_reuses_same_id(trained) -> None:
+    store, teacher_id = trained
+    before = store_contents(store)
+    result = invoke(store, "train-teacher", *TINY)
+    assert result.exit_code == 0, result.output
+    assert teacher_id in result.stdout
+    assert store_contents(store) == before
+
+
+def test_evaluate_teacher(trained) -> None:
+    store, teacher_id = trained
+    result = invoke(store, "evaluate", "tiny", "--episodes", "7", "--json")
+    assert result.exit_code == 0, result.output
+    report = json.loads(result.stdout)
+    assert report["artifact_id"] == teacher_id and report["n_episodes"] == 7
+    assert len(report["returns"]) == 7
+    assert report["mean_return"] == pytest.approx(sum(report["returns"]) / 7)
+    again = json.loads(invoke(store, "evaluate", "tiny", "--episodes", "7", "--json").stdout)
+    assert again["returns"] == report["returns"]  # same seed, same episodes
+
+
+def test_artifacts_commands(trained) -> None:
+    store, teacher_id = trained
+    listed = json.loads(invoke(store, "artifacts", "list", "--json").stdout)
+    assert [a["id"] for a in listed] == [teacher_id] and listed[0]["names"] == ["tiny"]
+    shown = json.loads(invoke(store, "artifacts", "show", teacher_id[:6], "--json").stdout)
+    assert shown["id"] == teacher_id and shown["kind"] == "teacher"
+    verified = invoke(store, "artifacts", "verify")
+    assert verified.exit_code == 0 and "1 ok, 0 damaged" in verified.stdout
+    lineage = json.loads(invoke(store, "artifacts", "lineage", "tiny", "--json").stdout)
+    assert lineage["id"] == teacher_id and lineage["children"] == []
+    table = invoke(store, "artifacts", "list")
+    assert table.exit_code == 0 and teacher_id in table.stdout
+
+
+def test_logs_summary_and_show(trained) -> None:
+    store, _ = trained
+    summary = json.loads(invoke(store, "logs", "summary", "tiny", "--json").stdout)
+    assert summary["counts"]["/episode"] == 30 and summary["counts"]["/eval"] == 4
+    shown = invoke(store, "logs", "show", "tiny", "--channel", "eval")
+    assert shown.exit_code == 0, shown.output
+    assert len(shown.stdout.strip().splitlines()) == 4
+    one = json.loads(invoke(store, "logs", "show", "tiny", "--episode", "3", "--json").stdout)
+    assert [(e["topic"], e["episode"]) for e in one] == [("/episode", 3)]
+
+
+def test_envs_list_json() -> None:
+    rows = json.loads(runner.invoke(app, ["envs", "list", "--json"]).stdout)
+    by_id = {r["id"]: r for r in rows}
+    assert {"usar-4room", "usar-4room-norubble", "usar-4room-rubble3", "usar-14room"} <= set(by_id)
+    assert by_id["usar-4room"]["obs_dim"] == 16 and by_id["usar-14room"]["n_actions"] == 10
+    assert by_id["usar-4room"]["feature_names"][6] == "room 1: medic here"
+
+
+# --- bad input: one line, exit 1 (or 2 for usage), no traceback, store untouched ------------------
+def assert_one_line_error(result, message: str, code: int = 1) -> None:
+    assert result.exit_code == code, result.output
+    assert "Traceback" not in result.output
+    assert result.stderr.strip() == f"error: {message}"
+
+
+def test_unknown_env_is_one_line_error(tmp_path) -> None:
+    result = invoke(tmp_path, "train-teacher", "--env", "usar-4rom", "--episodes", "5")
+    assert result.exit_code == 1
+    assert "unknown env id 'usar-4rom'. Did you mean 'usar-4room'?" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.output
+    assert store_contents(tmp_path) == []
+
+
+def test_zero_episodes_is_usage_error(tmp_path) -> None:
+    result = invoke(tmp_path, "train-teacher", "--episodes", "0")
+    assert result.exit_code == 2
+    assert store_contents(tmp_path) == []
+
+
+def test_unknown_artifact(tmp_path) -> None:
+    result = invoke(tmp_path, "evaluate", "nosuch", "--env", "usar-4room")
+    assert_one_line_error(
+        result, f"no artefact 'nosuch' in {tmp_path}; list them with `eaa artifacts list`"
+    )
+
+
+def test_wrong_kind_for_logs_and_evaluate(tmp_path) -> None:
+    store = ArtifactStore(tmp_path)
+    with store.build(
+        kind="figure", stage="plot", config={"seed": 0}, inputs=[], seed=0, command=[]
+    ) as b:
+        (b.dir / "fig.png").write_bytes(b"png")
+    figure_id = b.manifest.id
+    result = invoke(tmp_path, "evaluate", figure_id)
+    assert result.exit_code == 1 and "is a figure, which cannot be evaluated" in result.stderr
+    result = invoke(tmp_path, "logs", "summary", figure_id)
+    assert_one_line_error(
+        result, f"artefact {figure_id} (figure) has no event log; pass a teacher or run id"
+    )
+
+
+def test_tampered_teacher_is_refused(trained, tmp_path) -> None:
+    src, teacher_id = trained
+    import shutil
+
+    store = tmp_path / "copy"
+    shutil.copytree(src, store)
+    policy = ArtifactStore(store).path(teacher_id) / "policy.pt"
+    os.chmod(policy, 0o644)
+    data = bytearray(policy.read_bytes())
+    data[-10] ^= 0xFF
+    policy.write_bytes(bytes(data))
+    result = invoke(store, "evaluate", teacher_id)
+    assert_one_line_error(
+        result,
+        f"artefact {teacher_id}: policy.pt does not match its manifest sha256 (the file was changed "
+        f"or damaged); run `eaa artifacts verify {teacher_id}` and rebuild it with --force",
+    )
+    verified = invoke(store, "artifacts", "verify", teacher_id)
+    assert verified.exit_code == 1 and "sha256 mismatch policy.pt" in verified.stdout
+
+
+def test_evaluate_on_incompatible_env(trained) -> None:
+    store, teacher_id = trained
+    result = invoke(store, "evaluate", "tiny", "--env", "usar-14room")
+    assert_one_line_error(
+        result,
+        f"teacher {teacher_id} was trained on usar-4room-norubble (obs 16, 6 actions) and cannot act "
+        "in usar-14room (obs 56, 10 actions); pass an --env with the same layout",
+    )
+
+
+def test_import_legacy_missing_files(tmp_path) -> None:
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    result = invoke(tmp_path / "store", "import-legacy-teacher", str(empty))
+    assert_one_line_error(
+        result,
+        f"{empty / 'rnn_params.pkl'} not found; pass the directory that holds the original "
+        "rnn_params.pkl and critic_params.pkl (e.g. .../Simple_4_Room/no_rubble)",
+    )
+    assert store_contents(tmp_path / "store") == []
+
+
+@pytest.mark.skipif(not LEGACY_4ROOM.exists(), reason="../shared/reference is absent")
+def test_import_legacy_teacher(tmp_path) -> None:
+    result = invoke(
+        tmp_path,
+        "import-legacy-teacher",
+        str(LEGACY_4ROOM / "no_rubble"),
+        "--env",
+        "usar-4room-norubble",
+        "--eval-episodes",
+        "100",
+        "--name",
+        "legacy",
+        "--json",
+    )
+    assert result.exit_code == 0, result.output
+    manifest = json.loads(result.stdout)
+    assert manifest["kind"] == "teacher" and manifest["stage"] == "import-legacy-teacher"
+    assert manifest["metrics"]["final_eval_mean"] >= 9.5
+    wrong = invoke(
+        tmp_path, "import-legacy-teacher", str(LEGACY_4ROOM / "no_rubble"), "--env", "usar-14room"
+    )
+    assert wrong.exit_code == 1 and "do not fit usar-14room" in wrong.stderr
+
+
+def test_version_and_help() -> None:
+    assert "eaa 0.1.0" in runner.invoke(app, ["--version"]).stdout
+    help_text = runner.invoke(app, ["train-teacher", "--help"]).stdout
+    assert "--resume" in help_text and "--eval-every" in help_text
+
+
+def test_real_subprocess(tmp_path) -> None:
+    """The console entry point works as a real process, with a real exit code on bad input."""
+    cmd = [sys.executable, "-m", "eaa_cli.cli", "--store", str(tmp_path)]
+    ok = subprocess.run([*cmd, "envs", "list", "--json"], capture_output=True, text=True)
+    assert ok.returncode == 0 and json.loads(ok.stdout)[0]["id"] == "usar-4room"
+    bad = subprocess.run([*cmd, "artifacts", "show", "zzzz"], capture_output=True, text=True)
+    assert bad.returncode == 1
+    assert bad.stderr.strip() == (
+        f"error: no artefact 'zzzz' in {tmp_path}; list them with `eaa artifacts list`"
+    )

@@ -1,0 +1,96 @@
+"""House rules that a grep can check (STYLE.md §7): import direction, no global RNG, thin CLI."""
+
+from __future__ import annotations
+
+import ast
+import re
+from pathlib import Path
+
+import pytest
+
+PKG = Path(__file__).resolve().parents[1] / "eaa_cli"
+MODULES = sorted(PKG.rglob("*.py"))
+
+# Layers from top to bottom; a module may import only from its own layer or lower ones.
+LAYERS = {
+    "cli": 4,
+    "stages": 3,
+    "sweep": 3,
+    "advising": 2,
+    "trees": 2,
+    "learners": 2,
+    "envs": 1,
+    "store": 0,
+    "events": 0,
+    "errors": 0,
+    "registry": 0,
+    "seeding": 0,
+    "__init__": 0,
+}
+
+BANNED_RNG = re.compile(
+    r"np\.random\.(seed|rand|randn|randint|choice|shuffle|permutation|uniform|normal|random)\b"
+    r"|\brandom\.(seed|random|randint|choice|shuffle|uniform)\("
+    r"|torch\.manual_seed|\bhash\("
+)
+
+
+def _layer(path: Path) -> str:
+    rel = path.relative_to(PKG)
+    return rel.parts[0].removesuffix(".py")
+
+
+def _imports(path: Path) -> list[str]:
+    tree = ast.parse(path.read_text())
+    names = []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module:
+            names.append(node.module)
+    return names
+
+
+@pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PKG)))
+def test_imports_flow_one_way(path: Path) -> None:
+    own = LAYERS[_layer(path)]
+    for name in _imports(path):
+        if name.startswith("eaa_cli."):
+            target = name.split(".")[1]
+            assert LAYERS[target] <= own or target == _layer(path), (
+                f"{path.name} ({_layer(path)}) imports {name}: imports must flow "
+                "cli -> stages -> advising/trees/learners -> envs"
+            )
+
+
+@pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PKG)))
+def test_only_cli_imports_typer_and_rich(path: Path) -> None:
+    if path.name == "cli.py":
+        return
+    for name in _imports(path):
+        assert name.split(".")[0] not in {"typer", "rich", "click"}, f"{path.name} imports {name}"
+
+
+@pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PKG)))
+def test_no_global_rng(path: Path) -> None:
+    if path.name == "seeding.py":
+        return
+    for lineno, line in enumerate(path.read_text().splitlines(), 1):
+        code = line.split("#", 1)[0]
+        assert not BANNED_RNG.search(code), (
+            f"{path.name}:{lineno} uses a global RNG: {line.strip()}"
+        )
+
+
+@pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PKG)))
+def test_modules_state_their_api(path: Path) -> None:
+    tree = ast.parse(path.read_text())
+    assert ast.get_docstring(tree), f"{path} has no module docstring"
+    if path.name != "__main__.py":
+        assert any(
+            isinstance(n, ast.Assign)
+            and any(getattr(t, "id", "") == "__all__" for t in n.targets)
+            or isinstance(n, ast.AnnAssign)
+            and getattr(n.target, "id", "") == "__all__"
+            for n in tree.body
+        ), f"{path} has no __all__"
