@@ -6,7 +6,8 @@ VENV ?= .venv
 TORCH_SPEC ?= torch==2.13.0
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.eaa-installed
-DEMO_EPISODES ?= 4000
+DEMO_EPISODES ?= 16000
+DEMO_SEED ?= 2
 
 .PHONY: install test test-all lint format bench demo clean-store help
 
@@ -40,5 +41,5 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_usar.py
 
 demo: $(STAMP)
-	$(BIN)/eaa train-teacher --env usar-4room --episodes $(DEMO_EPISODES) --seed 0 --name demo-teacher
+	$(BIN)/eaa train-teacher --env usar-4room --episodes $(DEMO_EPISODES) --seed $(DEMO_SEED) --name demo-teacher
 	$(BIN)/eaa evaluate demo-teacher --env usar-4room --episodes 300

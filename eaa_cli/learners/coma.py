@@ -1,0 +1,1184 @@
+"""COMA, counterfactual multi-agent policy gradients, as the EAA authors ran it on USAR.
+
+Paper: J. Foerster, G. Farquhar, T. Afouras, N. Nardelli, S. Whiteson, "Counterfactual Multi-Agent
+Policy Gradients", AAAI 2018. Reference implementation: the EAA release
+(``sophieyueguo/explainable_action_advising@a933b8c``: ``USAR/policy/coma.py``, ``common/utils.py``,
+``common/rollout.py``, ``agent/agent.py``, derived from ``starry-sky6688/MARL-Algorithms``),
+described in ``spec/usar_original.md`` §2. The module reads top to bottom: config → pure helpers →
+networks → learner → rollout.
+
+Model (one parameter set shared by the agents, centralised critic)
+------------------------------------------------------------------
+- Actor: ``obs_i ++ onehot(u_{t-1}^i) ++ onehot(i)`` → ``fc1`` (64) → ReLU → ``rnn`` GRUCell(64) →
+  ``fc2`` → logits z (the original calls them "q_value"). Policy
+  ``π = (1 − ε)·softmax(z over ALL actions) + ε/|avail|``, unavailable entries zeroed, renormalised.
+- Critic: ``Q_i(s_t, o_t^i, u_{t−1}, u_t^{−i}, i)`` over agent i's own actions: ``fc1`` (128) → ReLU
+  → ``fc2`` (128) → ReLU → ``fc3``. Input order ``s_t ++ o_t^i ++ joint onehot u_{t−1} ++ joint
+  onehot u_t with agent i's block zeroed ++ onehot(i)`` (98 inputs for 4 rooms, 274 for 14). Module
+  names equal the original's, so the authors' state dicts load unchanged.
+- One update per episode (on-policy, no replay, no entropy bonus, no reward scaling):
+  critic first: ``y`` = TD(λ) targets from the target critic at ``u_{t+1}``, loss
+  ``mean (y − Q(u_t))²``; then the actor with the critic's *pre-update* Q:
+  ``A = Q(u) − Σ_a π(a)·Q(a)`` (the counterfactual baseline), loss ``−mean A·log π(u)``. One RMSprop
+  step each (torch's defaults α 0.99, eps 1e-8; actor lr 1e-4, critic lr 1e-3), gradient norm
+  clipped at 10; hard target update when ``train_step > 0 and train_step % 200 == 0`` (train_step =
+  updates done before this one).
+- ε starts at 0.5 and drops by 0.00064 at the *start* of each training episode while it is > 0.02;
+  float rounding makes it settle at 0.01936 after 751 episodes (:func:`epsilon_at`).
+
+Original details kept on purpose
+--------------------------------
+1. TD(λ) λ-return of n-step returns exactly as ``common/utils.py:td_lambda_target``, including a
+   truncated episode's bootstrap from the target critic at action index 0 with a zero "next joint
+   action" (spec §9.13). :func:`td_lambda_targets` computes it in O(T) by a backward recursion; a
+   test checks it against the original O(T²) formula.
+2. The ε of the current training episode (``EpisodeBatch.epsilon``) enters π in the actor loss.
+3. Last-action inputs are the *executed* actions (advice can make them differ from the sampled
+   ones).
+
+Deviations (each keeps the original's results up to float rounding unless stated)
+--------------------------------------------------------------------------------
+1. Evaluation is greedy over the available actions (DESIGN §5.5). The original always *sampled*
+   at ε = 0 (the ``evaluate``/``maven_z`` positional bug, spec §9.3); ``evaluate(...,
+   greedy=False)`` restores it.
+2. An executed action that is unavailable (random advice, spec §9.11) gives that step zero actor
+   gradient and a finite loss: log π(u) is replaced by 0 there instead of being −∞. The original's
+   loss is ±inf/NaN on such steps, though its in-place masking also zeroes their gradient; the mean
+   still counts them (same denominator as the original).
+3. Everything is seeded: network init through ``seeding.torch_init_seed(seed, "coma")``, sampling
+   from the ``rng`` the caller passes. The original seeds nothing (spec §9.14).
+4. Speed (same math, different arithmetic order): the networks are tiny, so the update is written in
+   numpy with hand-derived gradients instead of torch autograd (≈1,500 torch ops, ≈7 ms per update
+   on a 2-core VM; a test checks the gradients against autograd of a port of the original losses).
+   The torch modules stay the owners of the weights: each module's parameters are views of one flat
+   buffer that the numpy RMSprop (torch's formula) updates in place. The rollout's forward pass runs
+   in numpy on a per-episode snapshot of the actor (:meth:`ComaLearner.start_episode`), and
+   :meth:`ComaLearner.update` reuses its activations when the batch is the episode just played with
+   unchanged weights. Critic inputs are built for all steps at once; TD(λ) is O(T). Callers pin
+   ``torch.set_num_threads(1)`` and the BLAS threads to 1 for throughput (the stages and
+   ``benchmarks/bench_usar.py`` do); at these matrix sizes the arithmetic is single-threaded anyway.
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import math
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from numpy.typing import NDArray
+from scipy.special import expit
+from torch import nn
+
+from eaa_cli.errors import ConfigError
+from eaa_cli.seeding import child_seed, make_rng, torch_init_seed
+
+__all__ = [
+    "ComaConfig",
+    "td_lambda_targets",
+    "epsilon_at",
+    "policy_probs",
+    "importance",
+    "greedy_actions",
+    "sample_actions",
+    "actor_inputs",
+    "critic_inputs",
+    "ComaActor",
+    "ComaCritic",
+    "EpisodeBatch",
+    "ComaLearner",
+    "run_episode",
+    "evaluate",
+]
+
+logger = logging.getLogger(__name__)
+
+STATE_FORMAT = "eaa.coma.v1"
+
+
+# --------------------------------------------------------------------------------------------------
+# Config
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class ComaConfig:
+    """COMA hyperparameters; defaults = the original code's (``common/arguments.py``, spec §2.5)."""
+
+    rnn_hidden_dim: int = 64
+    """width of the actor's fc1 and GRU hidden state (original: 64)"""
+    critic_dim: int = 128
+    """width of the critic's two hidden layers (original: 128)"""
+    lr_actor: float = 1e-4
+    """RMSprop learning rate of the actor (original: 1e-4)"""
+    lr_critic: float = 1e-3
+    """RMSprop learning rate of the critic (original: 1e-3)"""
+    rmsprop_alpha: float = 0.99
+    """RMSprop smoothing constant (torch default, used by the original)"""
+    rmsprop_eps: float = 1e-8
+    """RMSprop denominator epsilon (torch default, used by the original)"""
+    gamma: float = 0.99
+    """discount factor γ (original: 0.99)"""
+    td_lambda: float = 0.8
+    """λ of the critic's TD(λ) targets (original: 0.8)"""
+    epsilon_start: float = 0.5
+    """exploration ε before the first training episode (original: 0.5)"""
+    epsilon_anneal: float = 0.00064
+    """ε decrement at the start of each training episode (original: 0.00064)"""
+    epsilon_min: float = 0.02
+    """ε is decremented only while it is > this (original: 0.02; it settles at 0.01936)"""
+    target_update_cycle: int = 200
+    """updates between hard target-critic copies (original: 200)"""
+    grad_norm_clip: float = 10.0
+    """max global gradient norm, per network (original: 10)"""
+
+    def __post_init__(self) -> None:
+        for name in ("rnn_hidden_dim", "critic_dim", "target_update_cycle"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise ConfigError(f"'{name}' must be an int >= 1; got {value!r}.")
+        for name in ("lr_actor", "lr_critic", "rmsprop_eps", "grad_norm_clip"):
+            value = getattr(self, name)
+            if not _is_real(value) or not value > 0:
+                raise ConfigError(f"'{name}' must be a float > 0; got {value!r}.")
+        for name in ("rmsprop_alpha", "gamma", "td_lambda", "epsilon_start", "epsilon_min"):
+            value = getattr(self, name)
+            if not _is_real(value) or not 0.0 <= value <= 1.0:
+                raise ConfigError(f"'{name}' must be a float in [0, 1]; got {value!r}.")
+        if not _is_real(self.epsilon_anneal) or not self.epsilon_anneal >= 0:
+            raise ConfigError(
+                f"'epsilon_anneal' must be a float >= 0; got {self.epsilon_anneal!r}."
+            )
+
+
+def _is_real(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
+
+
+# --------------------------------------------------------------------------------------------------
+# Pure helpers
+# --------------------------------------------------------------------------------------------------
+
+
+def td_lambda_targets(
+    rewards: NDArray,
+    q_next: NDArray,
+    terminated: NDArray,
+    mask: NDArray,
+    gamma: float,
+    lam: float,
+) -> NDArray[np.float64]:
+    """TD(λ) critic targets of one episode, equal to the original's λ-return of n-step returns.
+
+    The original (spec §2.4) builds ``G⁰_t = (r_t + γ·q_t·(1 − d_t))·m_t`` and
+    ``Gⁿ_t = (r_t + γ·Gⁿ⁻¹_{t+1})·m_t``, then ``y_t = (1 − λ)·Σ_{n=1}^{T−t−1} λⁿ⁻¹·Gⁿ⁻¹_t +
+    λ^{T−t−1}·G^{T−t−1}_t``, in O(T²). Expanding gives the recursion used here, in O(T):
+    ``y_{T−1} = G⁰_{T−1}`` and ``y_t = m_t·(r_t + γ·((1 − λ)·(1 − d_t)·q_t + λ·y_{t+1}))``.
+
+    Parameters
+    ----------
+    rewards : (T,) team reward r_t
+    q_next : (T, n_agents) target-critic Q at (s_{t+1}, u_{t+1}); row T−1 = truncation bootstrap
+    terminated : (T,) 1 where the episode terminated at step t (d_t)
+    mask : (T,) 1 for real steps, 0 for padding (m_t)
+
+    Returns
+    -------
+    (T, n_agents) float64 targets y_t.
+    """
+    q = np.asarray(q_next, dtype=np.float64)
+    assert q.ndim == 2, f"q_next must be (T, n_agents); got shape {q.shape}"
+    r = np.asarray(rewards, dtype=np.float64).reshape(-1, 1)
+    alive = 1.0 - np.asarray(terminated, dtype=np.float64).reshape(-1, 1)
+    m = np.asarray(mask, dtype=np.float64).reshape(-1, 1)
+    # y_t = c_t + a_t·y_{t+1}; the last step has no y_T, so its bootstrap weight is 1, not 1 − λ
+    c = m * (r + gamma * (1.0 - lam) * alive * q)
+    c[-1] = m[-1] * (r[-1] + gamma * alive[-1] * q[-1])
+    a = (gamma * lam) * m
+    y = np.empty_like(c)
+    acc = c[-1]
+    y[-1] = acc
+    for t in range(q.shape[0] - 2, -1, -1):
+        acc = c[t] + a[t] * acc
+        y[t] = acc
+    return y
+
+
+def epsilon_at(config: ComaConfig, n_train_episodes: int) -> float:
+    """Exploration ε after ``n_train_episodes`` training-episode starts, as the original has it.
+
+    The original decrements ε at the start of each training episode if it is still above
+    ``epsilon_min`` (``rollout.py:generate_episode``), in float arithmetic, so the defaults give 0.5
+    at 0, ``0.5 − 0.00064·k`` for k ≤ 750 and 0.01936 from 751 on.
+    """
+    eps = float(config.epsilon_start)
+    for _ in range(int(n_train_episodes)):
+        if not eps > config.epsilon_min:
+            break
+        eps = eps - config.epsilon_anneal
+    return eps
+
+
+def policy_probs(logits: Any, masks: Any, epsilon: float) -> Any:
+    """The original's policy ``(1 − ε)·softmax(all logits) + ε/|avail|``, masked, renormalised.
+
+    Works on numpy arrays (float64 result, used by the rollout) and torch tensors (differentiable,
+    used by the update). Unavailable entries are exactly 0 and the rows sum to 1.
+
+    Parameters
+    ----------
+    logits : (..., n_actions) actor logits
+    masks : (..., n_actions) availability, 1 = available
+    """
+    if isinstance(logits, torch.Tensor):
+        avail = torch.as_tensor(masks) > 0
+        n_avail = avail.sum(dim=-1, keepdim=True).clamp(min=1).to(logits.dtype)
+        mixed = (1.0 - epsilon) * torch.softmax(logits, dim=-1) + epsilon / n_avail
+        mixed = torch.where(avail, mixed, torch.zeros_like(mixed))
+        return mixed / mixed.sum(dim=-1, keepdim=True).clamp(min=torch.finfo(mixed.dtype).tiny)
+    z = np.asarray(logits, dtype=np.float64)
+    avail = np.asarray(masks) > 0
+    e = np.exp(z - z.max(axis=-1, keepdims=True))
+    soft = e / e.sum(axis=-1, keepdims=True)
+    n_avail = np.maximum(avail.sum(axis=-1, keepdims=True), 1)
+    mixed = np.where(avail, (1.0 - epsilon) * soft + epsilon / n_avail, 0.0)
+    return mixed / np.maximum(mixed.sum(axis=-1, keepdims=True), np.finfo(np.float64).tiny)
+
+
+def importance(logits: NDArray, masks: NDArray) -> NDArray[np.float64]:
+    """State importance I(s) = max − min of the actor logits over the available actions (spec §3.2).
+
+    Parameters
+    ----------
+    logits : (n_agents, n_actions) actor logits of the current step
+    masks : (n_agents, n_actions) availability, 1 = available
+
+    Returns
+    -------
+    (n_agents,) float64 spreads (0 when a single action is available).
+    """
+    z = np.asarray(logits, dtype=np.float64)
+    avail = np.asarray(masks) > 0
+    return np.where(avail, z, -np.inf).max(axis=-1) - np.where(avail, z, np.inf).min(axis=-1)
+
+
+def greedy_actions(logits: NDArray, masks: NDArray) -> NDArray[np.int64]:
+    """Argmax of the logits over the available actions, per agent; ties go to the lowest index."""
+    avail = np.asarray(masks) > 0
+    return np.where(avail, logits, -np.inf).argmax(axis=-1).astype(np.int64)
+
+
+def sample_actions(
+    logits: NDArray, masks: NDArray, epsilon: float, rng: np.random.Generator
+) -> NDArray[np.int64]:
+    """Sample one action per agent from :func:`policy_probs`; never returns an unavailable action.
+
+    Notes
+    -----
+    Draws exactly ``n_agents`` uniforms from ``rng`` and inverts the CDF of the unnormalised weights
+    ``avail·((1 − ε)·e^z + ε·Σe^z/|avail|)`` (∝ π), with ``u = 1 − rng.random()`` in (0, 1] so that
+    the chosen entry always has weight > 0. Plain Python floats: for a handful of actions this is
+    several times faster than numpy's per-call overhead.
+    """
+    uniforms = rng.random(len(logits)).tolist()
+    chosen = []
+    for z, m, u in zip(
+        np.asarray(logits).tolist(), np.asarray(masks).tolist(), uniforms, strict=True
+    ):
+        z_max = max(z)
+        e = [math.exp(v - z_max) for v in z]
+        n_avail = sum(1 for v in m if v > 0)
+        floor = epsilon * sum(e) / max(n_avail, 1)
+        cdf, acc = [], 0.0
+        for e_a, m_a in zip(e, m, strict=True):
+            if m_a > 0:
+                acc += (1.0 - epsilon) * e_a + floor
+            cdf.append(acc)
+        if acc > 0.0:  # the first c >= target > 0 always sits on a weight > 0
+            target = (1.0 - u) * acc
+            chosen.append(next(a for a, c in enumerate(cdf) if c >= target))
+        else:  # ε = 0 and every available e^z underflowed: the best available action
+            chosen.append(max((a for a in range(len(m)) if m[a] > 0), key=lambda a: z[a]))
+    return np.array(chosen, dtype=np.int64)
+
+
+def actor_inputs(obs: NDArray, actions: NDArray, n_actions: int) -> NDArray[np.float32]:
+    """Actor inputs of an episode: ``obs_t^i ++ onehot(u_{t−1}^i) (0 at t = 0) ++ onehot(i)``.
+
+    Parameters
+    ----------
+    obs : (T or T+1, n_agents, obs_dim); the first T rows are used
+    actions : (T, n_agents) executed actions
+
+    Returns
+    -------
+    (T, n_agents, obs_dim + n_actions + n_agents) float32.
+    """
+    n_steps, n_agents = actions.shape
+    obs_dim = obs.shape[-1]
+    x = np.zeros((n_steps, n_agents, obs_dim + n_actions + n_agents), dtype=np.float32)
+    x[:, :, :obs_dim] = obs[:n_steps]
+    agents = np.arange(n_agents)
+    x[np.arange(1, n_steps)[:, None], agents, obs_dim + actions[:-1]] = 1.0
+    x[:, agents, obs_dim + n_actions + agents] = 1.0
+    return x
+
+
+def critic_inputs(
+    states: NDArray, obs: NDArray, actions: NDArray, n_actions: int
+) -> NDArray[np.float32]:
+    """Critic inputs of every step and agent, in the order of ``coma.py:_get_critic_inputs``.
+
+    Row t (0 ≤ t ≤ T), agent i: ``s_t ++ o_t^i ++ joint onehot u_{t−1} (zeros at t = 0) ++ joint
+    onehot u_t with agent i's block zeroed (zeros at t = T) ++ onehot(i)``. Rows ``[:T]`` are the
+    critic's inputs; rows ``[1:]`` are exactly the original's "next" inputs (``s_{t+1}, o_{t+1},
+    u_t, u_{t+1}`` with a zero joint action after the last step).
+
+    Parameters
+    ----------
+    states : (T+1, state_dim)
+    obs : (T+1, n_agents, obs_dim)
+    actions : (T, n_agents) executed actions
+
+    Returns
+    -------
+    (T+1, n_agents, state_dim + obs_dim + 2·n_agents·n_actions + n_agents) float32.
+    """
+    n_steps, n_agents = actions.shape
+    state_dim, obs_dim = states.shape[-1], obs.shape[-1]
+    joint = n_agents * n_actions
+    off_last = state_dim + obs_dim
+    off_now = off_last + joint
+    off_id = off_now + joint
+    x = np.zeros((n_steps + 1, n_agents, off_id + n_agents), dtype=np.float32)
+    x[:, :, :state_dim] = states[:, None, :]
+    x[:, :, state_dim:off_last] = obs
+    cols = np.arange(n_agents) * n_actions + actions  # (T, n): column of u_t^i in a joint one-hot
+    steps = np.arange(n_steps)[:, None]
+    x[steps + 1, :, off_last + cols] = 1.0  # u_{t-1} as seen at t, for every receiving agent
+    # u_t with the receiving agent's own block zeroed: agent j sees every other agent i's action
+    recv, other = (a.ravel() for a in np.nonzero(~np.eye(n_agents, dtype=bool)))
+    x[steps, recv[None, :], off_now + cols[:, other]] = 1.0
+    agents = np.arange(n_agents)
+    x[:, agents, off_id + agents] = 1.0
+    return x
+
+
+# --------------------------------------------------------------------------------------------------
+# Networks (module names as in the original's ``network/base_net.py``, ``network/coma_critic.py``)
+# --------------------------------------------------------------------------------------------------
+
+
+class ComaActor(nn.Module):
+    """Recurrent actor shared by the agents: fc1 → ReLU → GRUCell → fc2 (logits)."""
+
+    def __init__(self, input_dim: int, n_actions: int, hidden_dim: int = 64) -> None:
+        super().__init__()
+        self.hidden_dim = hidden_dim
+        self.fc1 = nn.Linear(input_dim, hidden_dim)
+        self.rnn = nn.GRUCell(hidden_dim, hidden_dim)
+        self.fc2 = nn.Linear(hidden_dim, n_actions)
+
+    def forward(
+        self, inputs: torch.Tensor, hidden: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """One step: ``(B, in), (B, H) -> (logits (B, n_actions), new hidden (B, H))``."""
+        x = F.relu(self.fc1(inputs))
+        h = self.rnn(x, hidden.reshape(-1, self.hidden_dim))
+        return self.fc2(h), h
+
+    def unroll(self, inputs: torch.Tensor) -> torch.Tensor:
+        """A whole episode from a zero hidden state: ``(T, B, in) -> logits (T, B, n_actions)``.
+
+        Same math as T calls of :meth:`forward`, with the GRU recurrence in one fused ``torch.gru``
+        call on the GRUCell's parameters (the gate layout of ``nn.GRU`` and ``nn.GRUCell`` is the
+        same).
+        """
+        x = F.relu(self.fc1(inputs))
+        h0 = x.new_zeros(1, x.shape[1], self.hidden_dim)
+        params = (self.rnn.weight_ih, self.rnn.weight_hh, self.rnn.bias_ih, self.rnn.bias_hh)
+        hs, _ = torch.gru(x, h0, params, True, 1, 0.0, self.training, False, False)
+        return self.fc2(hs)
+
+
+class ComaCritic(nn.Module):
+    """Centralised critic: fc1 → ReLU → fc2 → ReLU → fc3, Q over the receiving agent's actions."""
+
+    def __init__(self, input_dim: int, n_actions: int, hidden_dim: int = 128) -> None:
+        super().__init__()
+        self.fc1 = nn.Linear(input_dim, hidden_dim)
+        self.fc2 = nn.Linear(hidden_dim, hidden_dim)
+        self.fc3 = nn.Linear(hidden_dim, n_actions)
+
+    def forward(self, inputs: torch.Tensor) -> torch.Tensor:
+        """``(..., input_dim) -> Q (..., n_actions)``."""
+        return self.fc3(F.relu(self.fc2(F.relu(self.fc1(inputs)))))
+
+
+# --------------------------------------------------------------------------------------------------
+# The update's math in numpy: forward passes with their hand-written backward passes
+# --------------------------------------------------------------------------------------------------
+# The networks are tiny (batches of 2·T ≤ 100 rows), so torch's per-op and autograd overhead (~1,500
+# ops per update, ~7 ms) would dominate. These functions compute the same losses and gradients on
+# numpy views of the torch parameters (tests check them against torch autograd), and the optimiser
+# updates the parameters in place, so the torch modules always hold the current weights.
+
+Params = list[NDArray[np.float32]]
+"""numpy arrays in ``module.parameters()`` order (views of a module's parameters or gradients)"""
+
+
+class _FlatParams:
+    """A module's parameters moved into one contiguous float32 buffer, plus a gradient buffer.
+
+    The torch parameters become views of ``flat``: ``module.load_state_dict`` and the optimiser both
+    write in place, so ``params`` (numpy views) always see the current weights, and the optimiser
+    and the gradient clipping each run as a handful of numpy calls on one array.
+    """
+
+    def __init__(self, module: nn.Module) -> None:
+        tensors = list(module.parameters())
+        buffer = torch.cat([p.detach().reshape(-1) for p in tensors])
+        offset = 0
+        for p in tensors:
+            p.data = buffer[offset : offset + p.numel()].view_as(p)
+            offset += p.numel()
+        self.flat = buffer.numpy()
+        self.params: Params = [p.detach().numpy() for p in tensors]
+        self.grad_flat = np.zeros_like(self.flat)
+        self.grads: Params = []
+        offset = 0
+        for p in self.params:
+            self.grads.append(self.grad_flat[offset : offset + p.size].reshape(p.shape))
+            offset += p.size
+
+
+def _critic_forward(p: Params, x: NDArray[np.float32]) -> tuple[NDArray[np.float32], tuple]:
+    """Critic ``(B, D) -> Q (B, A)`` and the activations its backward pass needs."""
+    w1, b1, w2, b2, w3, b3 = p
+    h1 = np.maximum(x @ w1.T + b1, 0.0)
+    h2 = np.maximum(h1 @ w2.T + b2, 0.0)
+    return h2 @ w3.T + b3, (x, h1, h2)
+
+
+def _critic_backward(p: Params, cache: tuple, d_q: NDArray[np.float32], out: Params) -> None:
+    """Write the critic's parameter gradients for dLoss/dQ ``d_q`` into ``out``."""
+    x, h1, h2 = cache
+    g_w1, g_b1, g_w2, g_b2, g_w3, g_b3 = out
+    np.matmul(d_q.T, h2, out=g_w3)
+    np.sum(d_q, axis=0, out=g_b3)
+    d_h2 = d_q @ p[4]
+    d_h2 *= h2 > 0
+    np.matmul(d_h2.T, h1, out=g_w2)
+    np.sum(d_h2, axis=0, out=g_b2)
+    d_h1 = d_h2 @ p[2]
+    d_h1 *= h1 > 0
+    np.matmul(d_h1.T, x, out=g_w1)
+    np.sum(d_h1, axis=0, out=g_b1)
+
+
+def _actor_forward(p: Params, inputs: NDArray[np.float32]) -> tuple[NDArray[np.float32], tuple]:
+    """Actor over a whole episode from a zero hidden state: ``(T, n, in) -> logits (T, n, A)``.
+
+    GRUCell math (gates r, z, n): ``r, z = σ(W_i x + b_i + W_h h + b_h)``,
+    ``n = tanh(W_in x + b_in + r·(W_hn h + b_hn))``, ``h' = (1 − z)·n + z·h``.
+    """
+    w1, b1, w_ih, w_hh, b_ih, b_hh, w2, b2 = p
+    n_steps, n_agents, _ = inputs.shape
+    h_dim = w_hh.shape[1]
+    h2 = 2 * h_dim
+    flat = n_steps * n_agents  # matmuls on 2-D arrays: numpy loops over stacked 3-D ones
+    x = np.maximum(inputs.reshape(flat, -1) @ w1.T + b1, 0.0)
+    gi = (x @ w_ih.T + b_ih).reshape(n_steps, n_agents, 3 * h_dim)  # all steps at once
+    gi[:, :, :h2] += b_hh[:h2]  # r and z add both biases; b_hn sits inside r·(W_hn h + b_hn)
+    b_hn = b_hh[h2:]
+    hs = np.zeros((n_steps + 1, n_agents, h_dim), dtype=np.float32)  # hs[t + 1] = h_t
+    rz = np.empty((n_steps, n_agents, h2), dtype=np.float32)
+    new = np.empty((n_steps, n_agents, h_dim), dtype=np.float32)
+    gh_new = np.empty((n_steps, n_agents, h_dim), dtype=np.float32)  # W_hn h + b_hn
+    w_hh_t = w_hh.T
+    per_step = zip(  # views of step t of each array
+        gi[:, :, :h2], gi[:, :, h2:], rz, rz[:, :, :h_dim], rz[:, :, h_dim:], new, gh_new,
+        hs[:-1], hs[1:], strict=True,
+    )  # fmt: skip
+    for gi_rz, gi_n, rz_t, r_t, z_t, new_t, gh_new_t, h_prev, h_next in per_step:
+        gh = h_prev @ w_hh_t
+        expit(gi_rz + gh[:, :h2], out=rz_t)
+        np.add(gh[:, h2:], b_hn, out=gh_new_t)
+        np.tanh(gi_n + r_t * gh_new_t, out=new_t)
+        np.subtract(h_prev, new_t, out=h_next)
+        h_next *= z_t
+        h_next += new_t
+    logits = hs[1:].reshape(flat, -1) @ w2.T + b2
+    return logits.reshape(n_steps, n_agents, -1), (inputs, x, hs, rz, new, gh_new)
+
+
+def _actor_backward(p: Params, cache: tuple, d_logits: NDArray[np.float32], out: Params) -> None:
+    """Write the actor's parameter gradients for dLoss/dlogits into ``out`` (BPTT)."""
+    w1, b1, w_ih, w_hh, b_ih, b_hh, w2, b2 = p
+    g_w1, g_b1, g_w_ih, g_w_hh, g_b_ih, g_b_hh, g_w2, g_b2 = out
+    inputs, x, hs, rz, new, gh_new = cache
+    n_steps, n_agents, h_dim = new.shape
+    flat = n_steps * n_agents
+    r, z = rz[:, :, :h_dim], rz[:, :, h_dim:]
+    # Local derivatives of every step, vectorised; the loop only carries dLoss/dh back in time.
+    d_new_pre = (1.0 - z) * (1.0 - new * new)  # d(pre-tanh of n)/dh_t
+    local = np.empty((n_steps, n_agents, 3, h_dim), dtype=np.float32)  # d(r, z, W_hn h)/dh_t
+    local[:, :, 0] = d_new_pre * gh_new * r * (1.0 - r)
+    local[:, :, 1] = (hs[:-1] - new) * z * (1.0 - z)
+    local[:, :, 2] = d_new_pre * r
+    d_logits2 = d_logits.reshape(flat, -1)
+    d_hs = (d_logits2 @ w2).reshape(n_steps, n_agents, h_dim)  # dLoss/dh_t through the logits
+    d_h_all = np.empty_like(d_hs)
+    d_gh = np.empty((n_steps, n_agents, 3, h_dim), dtype=np.float32)  # dLoss/d(W_h h + b_h)
+    d_h = np.zeros((n_agents, h_dim), dtype=np.float32)
+    for t in range(n_steps - 1, -1, -1):
+        d_h = np.add(d_h, d_hs[t], out=d_h_all[t])
+        np.multiply(local[t], d_h[:, None, :], out=d_gh[t])
+        d_h = d_h * z[t] + d_gh[t].reshape(n_agents, 3 * h_dim) @ w_hh
+    d_gi = d_gh.copy()
+    d_gi[:, :, 2] = d_h_all * d_new_pre  # the n gate's input part is not multiplied by r
+    d_gi2, d_gh2 = d_gi.reshape(flat, -1), d_gh.reshape(flat, -1)
+    d_x = d_gi2 @ w_ih
+    d_x *= x > 0
+    np.matmul(d_x.T, inputs.reshape(flat, -1), out=g_w1)
+    np.sum(d_x, axis=0, out=g_b1)
+    np.matmul(d_gi2.T, x, out=g_w_ih)
+    np.matmul(d_gh2.T, hs[:-1].reshape(flat, -1), out=g_w_hh)
+    np.sum(d_gi2, axis=0, out=g_b_ih)
+    np.sum(d_gh2, axis=0, out=g_b_hh)
+    np.matmul(d_logits2.T, hs[1:].reshape(flat, -1), out=g_w2)
+    np.sum(d_logits2, axis=0, out=g_b2)
+
+
+def _policy_gradient(
+    logits: NDArray[np.float32],
+    avail: NDArray[np.bool_],
+    actions: NDArray[np.int64],
+    q: NDArray[np.float32],
+    epsilon: float,
+) -> tuple[float, NDArray[np.float32]]:
+    """COMA actor loss ``−mean A·log π(u)`` and its gradient w.r.t. the logits (rows = agent-steps).
+
+    π is :func:`policy_probs`; ``A = Q(u) − Σ_a π(a)·Q(a)`` is a constant. Rows whose executed
+    action is unavailable contribute 0 to the loss and to the gradient.
+    """
+    n_rows = logits.shape[0]
+    rows = np.arange(n_rows)
+    e = np.exp(logits - logits.max(axis=1, keepdims=True))
+    soft = e / e.sum(axis=1, keepdims=True)
+    n_avail = np.maximum(avail.sum(axis=1, keepdims=True), 1).astype(np.float32)
+    masked = ((1.0 - epsilon) * soft + epsilon / n_avail) * avail
+    total = np.maximum(masked.sum(axis=1, keepdims=True), np.finfo(np.float32).tiny)
+    pi = masked / total
+    valid = avail[rows, actions]
+    pi_taken = np.where(valid, pi[rows, actions], 1.0)
+    advantage = q[rows, actions] - (q * pi).sum(axis=1)
+    loss = float(-(advantage * np.log(pi_taken)).mean())
+    # dLoss/dlog π(u), then back through π = masked / Σ masked, the ε-mix and the softmax
+    c = np.where(valid, -advantage / n_rows, 0.0).astype(np.float32)
+    d_masked = -(c[:, None] / total) * avail
+    masked_taken = np.where(valid, masked[rows, actions], 1.0)
+    d_masked[rows, actions] += c / masked_taken
+    d_soft = (1.0 - epsilon) * d_masked
+    d_logits = soft * (d_soft - (d_soft * soft).sum(axis=1, keepdims=True))
+    return loss, d_logits.astype(np.float32, copy=False)
+
+
+def _clip_grad_norm_(grads: NDArray[np.float32], max_norm: float) -> float:
+    """Scale a flat gradient in place to 2-norm ≤ ``max_norm`` as torch's ``clip_grad_norm_``.
+
+    Returns the norm before clipping.
+    """
+    total = float(np.sqrt(np.dot(grads, grads)))
+    coef = max_norm / (total + 1e-6)
+    if coef < 1.0:
+        grads *= np.float32(coef)
+    return total
+
+
+class _RMSprop:
+    """torch's RMSprop step (no momentum, not centred, no weight decay) on a :class:`_FlatParams`.
+
+    ``square_avg ← α·square_avg + (1 − α)·g²``; ``p ← p − lr·g / (√square_avg + eps)``. The state is
+    a torch tensor so that it round-trips through ``torch.save``/``torch.load(weights_only=True)``.
+
+    Notes
+    -----
+    Every 64 steps, square averages below float32's smallest normal number (1.2e-38) are set to 0.
+    They belong to parameters whose gradient has been 0 for thousands of steps (a factor 0.99 per
+    step), their updates are 0 either way, and denormal arithmetic is ~5x slower on x86: after
+    ~10,000 updates a third of the critic's entries were denormal and its step took 5x longer.
+    """
+
+    FLUSH_EVERY = 64
+
+    def __init__(self, params: _FlatParams, *, lr: float, alpha: float, eps: float) -> None:
+        self.target, self.lr, self.alpha, self.eps = params, lr, alpha, eps
+        self.square_avg = torch.zeros(params.flat.shape, dtype=torch.float32)
+        self._square_avg = self.square_avg.numpy()
+        self._scratch = np.empty_like(params.flat)
+        self.n_steps = 0
+
+    def step(self) -> None:
+        """One step with the gradient currently in ``target.grad_flat``."""
+        g, sq, tmp = self.target.grad_flat, self._square_avg, self._scratch
+        sq *= self.alpha
+        np.multiply(g, g, out=tmp)
+        tmp *= 1.0 - self.alpha
+        sq += tmp
+        np.sqrt(sq, out=tmp)
+        tmp += self.eps
+        np.divide(g, tmp, out=tmp)
+        tmp *= self.lr
+        self.target.flat -= tmp
+        self.n_steps += 1
+        if self.n_steps % self.FLUSH_EVERY == 0:
+            sq[sq < np.finfo(np.float32).tiny] = 0.0
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"step": self.n_steps, "square_avg": self.square_avg.clone()}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.square_avg.copy_(state["square_avg"])
+        self.n_steps = int(state["step"])
+
+
+# --------------------------------------------------------------------------------------------------
+# Learner
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class EpisodeBatch:
+    """One episode, cut at its last step (T steps; the original's batch after ``max_episode_len``).
+
+    Attributes
+    ----------
+    obs : (T+1, n_agents, obs_dim) float32 observations before each step and after the last
+    states : (T+1, state_dim) float32 global states, aligned with ``obs``
+    actions : (T, n_agents) int64 EXECUTED actions (may differ from the sampled ones under advice)
+    masks : (T+1, n_agents, n_actions) int8 availability, aligned with ``obs``
+    rewards : (T,) float32 team rewards
+    terminated : True if the last step terminated the episode (False: truncated at the limit)
+    epsilon : ε the episode was collected with; it enters π in the actor loss
+    """
+
+    obs: NDArray[np.float32]
+    states: NDArray[np.float32]
+    actions: NDArray[np.int64]
+    masks: NDArray[np.int8]
+    rewards: NDArray[np.float32]
+    terminated: bool
+    epsilon: float
+
+    @property
+    def n_steps(self) -> int:
+        """Number of steps T."""
+        return int(self.actions.shape[0])
+
+
+@dataclass
+class _RolloutWeights:
+    """Actor weights laid out for the per-step forward pass; copied at the start of each episode."""
+
+    w1_obs: NDArray[np.float32]  # (obs_dim, H)
+    b1: NDArray[np.float32]  # (n_agents, n_actions + 1, H): fc1 bias + onehot(i) + onehot(u_{t-1})
+    w_gates: NDArray[np.float32]  # (2H, 4H): [x, h] -> [r, z pre-activations | W_in x | W_hn h]
+    b_gates: NDArray[np.float32]  # (4H,)
+    w2: NDArray[np.float32]  # (H, n_actions)
+    b2: NDArray[np.float32]
+
+
+class ComaLearner:
+    """A COMA team: shared recurrent actor, centralised critic and its target, two RMSprop steps.
+
+    Acting is per step and recurrent, so that an advising loop can substitute executed actions:
+    ``start_episode()``, then each step ``step_logits(obs)`` → choose (``sample_actions``,
+    ``greedy_actions`` or a teacher) → ``record_actions(executed)``; :meth:`act` does the three for
+    the learner's own choice. After the episode, :meth:`update` takes its :class:`EpisodeBatch`.
+
+    The torch modules ``actor``, ``critic`` and ``target_critic`` always hold the current weights
+    (the update writes into them in place). Change weights only through this class (``update``,
+    ``load_state_dict``, ``load_policy_state_dict``): :meth:`update` reuses the activations of the
+    episode's own forward pass when the weights, observations and actions are unchanged.
+
+    Parameters
+    ----------
+    config : hyperparameters
+    obs_dim, state_dim, n_actions, n_agents : env sizes (USAR 4-room: 16, 56, 6, 2)
+    seed : seeds the network initialisation (``torch_init_seed(seed, "coma")``)
+    """
+
+    def __init__(
+        self,
+        config: ComaConfig,
+        *,
+        obs_dim: int,
+        state_dim: int,
+        n_actions: int,
+        n_agents: int = 2,
+        seed: int,
+    ) -> None:
+        for name, value in (
+            ("obs_dim", obs_dim),
+            ("state_dim", state_dim),
+            ("n_actions", n_actions),
+            ("n_agents", n_agents),
+        ):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
+                raise ConfigError(f"'{name}' must be an int >= 1; got {value!r}.")
+        self.config = config
+        self.obs_dim, self.state_dim = int(obs_dim), int(state_dim)
+        self.n_actions, self.n_agents = int(n_actions), int(n_agents)
+        self.actor_input_dim = self.obs_dim + self.n_actions + self.n_agents
+        self.critic_input_dim = (
+            self.state_dim + self.obs_dim + 2 * self.n_agents * self.n_actions + self.n_agents
+        )
+        with torch_init_seed(seed, "coma"):
+            self.actor = ComaActor(self.actor_input_dim, self.n_actions, config.rnn_hidden_dim)
+            self.critic = ComaCritic(self.critic_input_dim, self.n_actions, config.critic_dim)
+        self.target_critic = copy.deepcopy(self.critic)
+        for module in (self.actor, self.critic, self.target_critic):
+            module.requires_grad_(False)  # gradients are computed by hand (see the numpy section)
+        self._actor = _FlatParams(self.actor)
+        self._critic = _FlatParams(self.critic)
+        self._target = _FlatParams(self.target_critic)
+        rms = {"alpha": config.rmsprop_alpha, "eps": config.rmsprop_eps}
+        self.actor_optimizer = _RMSprop(self._actor, lr=config.lr_actor, **rms)
+        self.critic_optimizer = _RMSprop(self._critic, lr=config.lr_critic, **rms)
+        self.train_step = 0
+        """number of completed :meth:`update` calls"""
+        self.n_train_episodes = 0
+        """number of :meth:`begin_training_episode` calls (drives ε)"""
+        self._epsilon = float(config.epsilon_start)
+        self._version = 0  # bumped on every actor weight change; invalidates the rollout trace
+        self._weights: _RolloutWeights | None = None  # set by start_episode()
+        self._trace: list[tuple] = []
+        self._trace_actions: list[NDArray[np.int64]] = []
+        self._trace_version = -1
+
+    # --- exploration schedule -------------------------------------------------------------------
+
+    @property
+    def epsilon(self) -> float:
+        """Current exploration ε (the one a training episode started now would use)."""
+        return self._epsilon
+
+    def begin_training_episode(self) -> float:
+        """Anneal ε as the original does at each training episode's start; returns the new ε."""
+        if self._epsilon > self.config.epsilon_min:
+            self._epsilon = self._epsilon - self.config.epsilon_anneal
+        self.n_train_episodes += 1
+        return self._epsilon
+
+    # --- acting (numpy forward pass, one step at a time) -----------------------------------------
+
+    def start_episode(self) -> None:
+        """Reset the recurrent state (zero hidden, no last action); snapshot the actor weights."""
+        w1, b1, w_ih, w_hh, b_ih, b_hh, w2, b2 = self._actor.params
+        o, a, n, h = self.obs_dim, self.n_actions, self.n_agents, self.config.rnn_hidden_dim
+        # fc1 of the one-hot inputs is a column lookup: bias[i, u] = b1 + W[:, id i] + W[:, act u]
+        # (u = n_actions stands for "no last action", at t = 0)
+        w1_act = np.concatenate([w1[:, o : o + a].T, np.zeros((1, h), np.float32)])
+        bias = b1 + w1[:, o + a :].T[:, None, :] + w1_act[None, :, :]
+        w_gates = np.zeros((2 * h, 4 * h), dtype=np.float32)
+        w_gates[:h, : 3 * h] = w_ih.T
+        w_gates[h:, : 2 * h] = w_hh[: 2 * h].T
+        w_gates[h:, 3 * h :] = w_hh[2 * h :].T
+        b_gates = np.concatenate([b_ih[: 2 * h] + b_hh[: 2 * h], b_ih[2 * h :], b_hh[2 * h :]])
+        self._weights = _RolloutWeights(
+            w1_obs=np.ascontiguousarray(w1[:, :o].T),
+            b1=np.ascontiguousarray(bias, dtype=np.float32),
+            w_gates=w_gates,
+            b_gates=b_gates,
+            w2=np.ascontiguousarray(w2.T),
+            b2=b2.copy(),
+        )
+        self._xh = np.zeros((n, 2 * h), dtype=np.float32)  # [relu(fc1 input) | hidden state]
+        self._agent_idx = np.arange(n)
+        self._last_idx = np.full(n, a, dtype=np.int64)
+        self._trace, self._trace_actions, self._trace_version = [], [], self._version
+
+    def step_logits(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Actor logits for this step, ``(n_agents, obs_dim) -> (n_agents, n_actions)``.
+
+        Advances the hidden state. The last-action input is what the previous :meth:`record_actions`
+        got (zeros at the first step).
+        """
+        w = self._weights
+        assert w is not None, "call start_episode() before step_logits()"
+        h = self.config.rnn_hidden_dim
+        xh = self._xh
+        x = obs @ w.w1_obs
+        x += w.b1[self._agent_idx, self._last_idx]
+        np.maximum(x, 0.0, out=x)
+        xh[:, :h] = x
+        g = xh @ w.w_gates
+        g += w.b_gates
+        rz = expit(g[:, : 2 * h])
+        n = np.tanh(g[:, 2 * h : 3 * h] + rz[:, :h] * g[:, 3 * h :])
+        h_new = n + rz[:, h:] * (xh[:, h:] - n)  # = (1 - z)·n + z·h
+        xh[:, h:] = h_new
+        self._trace.append((np.array(obs, dtype=np.float32), x, g, rz, n, h_new))
+        return h_new @ w.w2 + w.b2
+
+    def record_actions(self, actions: NDArray[np.int64]) -> None:
+        """Record this step's EXECUTED actions; the next :meth:`step_logits` takes them as input."""
+        a = np.array(actions, dtype=np.int64)
+        assert a.shape == (self.n_agents,), f"need one action per agent; got {a!r}"
+        assert 0 <= a.min() and a.max() < self.n_actions, f"actions out of range: {a}"
+        self._last_idx = a
+        self._trace_actions.append(a)
+
+    sample_actions = staticmethod(sample_actions)
+    greedy_actions = staticmethod(greedy_actions)
+
+    def act(
+        self,
+        obs: NDArray[np.float32],
+        masks: NDArray[np.int8],
+        *,
+        explore: bool,
+        rng: np.random.Generator | None = None,
+    ) -> NDArray[np.int64]:
+        """The learner's own actions, sampled at the current ε (``explore``) or greedy; recorded."""
+        logits = self.step_logits(obs)
+        if explore:
+            if rng is None:
+                raise ValueError("act(explore=True) needs an rng")
+            actions = sample_actions(logits, masks, self._epsilon, rng)
+        else:
+            actions = greedy_actions(logits, masks)
+        self.record_actions(actions)
+        return actions
+
+    def importance(self, obs_logits: NDArray[np.float32], masks: NDArray[np.int8]) -> NDArray:
+        """I(s) per agent from this step's :meth:`step_logits`; see :func:`importance`."""
+        return importance(obs_logits, masks)
+
+    # --- learning ----------------------------------------------------------------------------
+
+    def _actor_activations(
+        self, batch: EpisodeBatch, inputs: NDArray[np.float32]
+    ) -> tuple[NDArray[np.float32], tuple]:
+        """The actor's forward pass over ``batch``, reusing the rollout's own when it matches.
+
+        The per-step forward of the episode (:meth:`step_logits`) already computed every activation
+        the backward pass needs. It is reused only if the weights have not changed since
+        :meth:`start_episode` and it saw exactly the batch's observations and executed actions, one
+        :meth:`step_logits` and one :meth:`record_actions` per step. Otherwise (a batch built
+        elsewhere, a second update...) the forward pass is recomputed.
+        """
+        n_steps, n_agents, h = batch.n_steps, self.n_agents, self.config.rnn_hidden_dim
+        trace, acts = self._trace, self._trace_actions
+        self._trace, self._trace_actions = [], []
+        if (
+            self._trace_version != self._version
+            or len(trace) != n_steps
+            or len(acts) != n_steps
+            or not np.array_equal(np.stack(acts), batch.actions)
+            or not np.array_equal(np.stack([s[0] for s in trace]), batch.obs[:n_steps])
+        ):
+            return _actor_forward(self._actor.params, inputs)
+        hs = np.zeros((n_steps + 1, n_agents, h), dtype=np.float32)
+        hs[1:] = np.stack([s[5] for s in trace])
+        x = np.stack([s[1] for s in trace]).reshape(n_steps * n_agents, h)
+        rz = np.stack([s[3] for s in trace])
+        new = np.stack([s[4] for s in trace])
+        gh_new = np.stack([s[2][:, 3 * h :] for s in trace])
+        w2, b2 = self._actor.params[6:]
+        logits = (hs[1:].reshape(n_steps * n_agents, h) @ w2.T + b2).reshape(n_steps, n_agents, -1)
+        return logits, (inputs, x, hs, rz, new, gh_new)
+
+    def _compute_gradients(self, batch: EpisodeBatch) -> dict[str, float]:
+        """Both losses at the current weights; their gradients go into the gradient buffers."""
+        cfg = self.config
+        n_steps, n_agents, n_actions = batch.n_steps, self.n_agents, self.n_actions
+        assert n_steps >= 1, "an episode batch needs at least one step"
+        n_rows = n_steps * n_agents
+        rows = np.arange(n_rows)
+        actions = np.asarray(batch.actions, dtype=np.int64)
+        u = actions.reshape(n_rows)
+        # One episode cut at its end: every step is real (the original's padding mask is all ones).
+        step_mask = np.ones(n_steps)
+        terminated = np.zeros(n_steps)
+        terminated[-1] = float(batch.terminated)
+
+        # --- critic: regress Q(s_t, u_t) on TD(λ) targets from the target critic
+        x = critic_inputs(batch.states, batch.obs, actions, n_actions)
+        q, cache = _critic_forward(self._critic.params, x[:n_steps].reshape(n_rows, -1))
+        q_next_all, _ = _critic_forward(self._target.params, x[1:].reshape(n_rows, -1))
+        # u_{t+1}, padded with action 0 after the last step (spec §9.13: the truncation bootstrap)
+        u_next = np.zeros_like(actions)
+        u_next[:-1] = actions[1:]
+        q_next = q_next_all[rows, u_next.reshape(n_rows)].reshape(n_steps, n_agents)
+        targets = td_lambda_targets(
+            batch.rewards, q_next, terminated, step_mask, cfg.gamma, cfg.td_lambda
+        )
+        q_taken = q[rows, u]
+        td_error = targets.reshape(n_rows).astype(np.float32) - q_taken
+        d_q = np.zeros_like(q)
+        d_q[rows, u] = (-2.0 / n_rows) * td_error
+        _critic_backward(self._critic.params, cache, d_q, self._critic.grads)
+
+        # --- actor: counterfactual advantage with the pre-update Q
+        logits, actor_cache = self._actor_activations(
+            batch, actor_inputs(batch.obs, actions, n_actions)
+        )
+        avail = np.asarray(batch.masks[:n_steps]).reshape(n_rows, n_actions) > 0
+        actor_loss, d_logits = _policy_gradient(
+            logits.reshape(n_rows, n_actions), avail, u, q, batch.epsilon
+        )
+        _actor_backward(
+            self._actor.params,
+            actor_cache,
+            d_logits.reshape(n_steps, n_agents, n_actions),
+            self._actor.grads,
+        )
+        return {
+            "critic_loss": float(np.mean(td_error * td_error)),
+            "actor_loss": actor_loss,
+            "q_taken_mean": float(q_taken.mean()),
+        }
+
+    def update(self, batch: EpisodeBatch) -> dict[str, float]:
+        """One COMA update on one episode: a critic step, then an actor step with the pre-update Q.
+
+        Returns
+        -------
+        ``critic_loss``, ``actor_loss``, ``critic_grad_norm`` and ``actor_grad_norm`` (before
+        clipping), ``q_taken_mean`` and ``target_updated`` (1.0 when the target critic was copied).
+        """
+        cfg = self.config
+        stats = self._compute_gradients(batch)
+        # The actor's gradient only depends on the pre-update critic, so both steps can follow.
+        critic_norm = _clip_grad_norm_(self._critic.grad_flat, cfg.grad_norm_clip)
+        self.critic_optimizer.step()
+        target_updated = self.train_step > 0 and self.train_step % cfg.target_update_cycle == 0
+        if target_updated:
+            np.copyto(self._target.flat, self._critic.flat)
+        actor_norm = _clip_grad_norm_(self._actor.grad_flat, cfg.grad_norm_clip)
+        self.actor_optimizer.step()
+        self._version += 1
+        self.train_step += 1
+        return {
+            **stats,
+            "critic_grad_norm": critic_norm,
+            "actor_grad_norm": actor_norm,
+            "target_updated": float(target_updated),
+        }
+
+    # --- persistence -------------------------------------------------------------------------
+
+    def _dims(self) -> dict[str, int]:
+        return {
+            "obs_dim": self.obs_dim,
+            "state_dim": self.state_dim,
+            "n_actions": self.n_actions,
+            "n_agents": self.n_agents,
+        }
+
+    def state_dict(self) -> dict[str, Any]:
+        """A copy of everything needed to resume bit-exactly.
+
+        Weights, target critic, both optimiser states and the counters. Contains only tensors and
+        plain Python values, so it can be saved with ``torch.save`` and read back with
+        ``torch.load(..., weights_only=True)``. The caller's ``rng`` state is not part of it.
+        """
+
+        def weights(module: nn.Module) -> dict[str, torch.Tensor]:
+            return {k: v.clone() for k, v in module.state_dict().items()}
+
+        return {
+            "format": STATE_FORMAT,
+            "config": asdict(self.config),
+            "dims": self._dims(),
+            "actor": weights(self.actor),
+            "critic": weights(self.critic),
+            "target_critic": weights(self.target_critic),
+            "actor_optimizer": self.actor_optimizer.state_dict(),
+            "critic_optimizer": self.critic_optimizer.state_dict(),
+            "train_step": self.train_step,
+            "n_train_episodes": self.n_train_episodes,
+            "epsilon": self._epsilon,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`state_dict` of a learner with the same config and sizes.
+
+        Raises
+        ------
+        ConfigError : the state was saved with other sizes or another config.
+        """
+        if state.get("format") != STATE_FORMAT:
+            raise ConfigError(
+                f"not a COMA learner state (format {state.get('format')!r}, expected "
+                f"{STATE_FORMAT!r}); pass what ComaLearner.state_dict() returned"
+            )
+        if dict(state["dims"]) != self._dims():
+            raise ConfigError(
+                f"the COMA state has sizes {dict(state['dims'])} but this learner has "
+                f"{self._dims()}; build the learner for the env the state was trained on"
+            )
+        mine = asdict(self.config)
+        if dict(state["config"]) != mine:
+            diff = sorted(k for k in mine if state["config"].get(k) != mine[k])
+            raise ConfigError(
+                f"the COMA state was saved with another ComaConfig (differs in {', '.join(diff)}); "
+                f"build the learner with ComaConfig(**state['config'])"
+            )
+        # load_state_dict copies in place, so the flat buffers and their numpy views stay valid
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        self.target_critic.load_state_dict(state["target_critic"])
+        self.actor_optimizer.load_state_dict(state["actor_optimizer"])
+        self.critic_optimizer.load_state_dict(state["critic_optimizer"])
+        self.train_step = int(state["train_step"])
+        self.n_train_episodes = int(state["n_train_episodes"])
+        self._epsilon = float(state["epsilon"])
+        self._version += 1
+        self._weights = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        # The numpy views of the flat buffers would not survive pickling or deepcopy as views, so a
+        # copy is rebuilt from the state dict (an episode in progress is not carried over).
+        return self.state_dict()
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(ComaConfig(**state["config"]), **state["dims"], seed=0)
+        self.load_state_dict(state)
+
+    def policy_state_dict(self) -> dict[str, dict[str, torch.Tensor]]:
+        """``{"actor": ..., "critic": ...}`` state dicts (copies) for teacher artefacts."""
+        return {
+            "actor": {k: v.clone() for k, v in self.actor.state_dict().items()},
+            "critic": {k: v.clone() for k, v in self.critic.state_dict().items()},
+        }
+
+    def load_policy_state_dict(self, state: dict[str, dict[str, torch.Tensor]]) -> None:
+        """Load actor and critic weights (strict); the target critic is set to the critic"""
+        self.actor.load_state_dict(state["actor"])
+        self.critic.load_state_dict(state["critic"])
+        np.copyto(self._target.flat, self._critic.flat)
+        self._version += 1
+        self._weights = None
+
+    @classmethod
+    def from_legacy(
+        cls,
+        rnn_params: dict[str, torch.Tensor],
+        critic_params: dict[str, torch.Tensor],
+        *,
+        obs_dim: int,
+        state_dim: int,
+        n_actions: int,
+    ) -> ComaLearner:
+        """A learner with the original release's weights (``rnn_params.pkl``, ``critic_params.pkl``)
+
+        The state dicts load strictly and unchanged; a shape mismatch raises torch's
+        ``RuntimeError``. Load the files with ``torch.load(path, weights_only=True,
+        map_location="cpu")``.
+        """
+        learner = cls(
+            ComaConfig(), obs_dim=obs_dim, state_dim=state_dim, n_actions=n_actions, seed=0
+        )
+        learner.load_policy_state_dict({"actor": rnn_params, "critic": critic_params})
+        return learner
+
+
+# --------------------------------------------------------------------------------------------------
+# Rollout
+# --------------------------------------------------------------------------------------------------
+
+
+def _rollout(
+    env: Any,
+    learner: ComaLearner,
+    seed: int,
+    rng: np.random.Generator | None,
+    epsilon: float | None,
+) -> tuple[EpisodeBatch, float]:
+    """One episode through the env's array fast path; ``epsilon=None`` acts greedily."""
+    limit = int(env.config.episode_limit)
+    n, n_actions = learner.n_agents, learner.n_actions
+    b_obs = np.zeros((limit + 1, n, learner.obs_dim), dtype=np.float32)
+    b_states = np.zeros((limit + 1, learner.state_dim), dtype=np.float32)
+    b_masks = np.zeros((limit + 1, n, n_actions), dtype=np.int8)
+    b_actions = np.zeros((limit, n), dtype=np.int64)
+    b_rewards = np.zeros(limit, dtype=np.float32)
+
+    obs, masks = env.reset_arrays(seed)
+    b_obs[0], b_masks[0], b_states[0] = obs, masks, env.state()
+    learner.start_episode()
+    episode_return, terminated, t = 0.0, False, 0
+    while t < limit:
+        logits = learner.step_logits(obs)
+        if epsilon is None:
+            actions = greedy_actions(logits, masks)
+        else:
+            actions = sample_actions(logits, masks, epsilon, rng)
+        learner.record_actions(actions)
+        obs, masks, reward, terminated, truncated, _ = env.step_arrays(actions)
+        b_actions[t], b_rewards[t] = actions, reward
+        t += 1
+        b_obs[t], b_masks[t], b_states[t] = obs, masks, env.state()
+        episode_return += reward
+        if terminated or truncated:
+            break
+    batch = EpisodeBatch(
+        obs=b_obs[: t + 1],
+        states=b_states[: t + 1],
+        actions=b_actions[:t],
+        masks=b_masks[: t + 1],
+        rewards=b_rewards[:t],
+        terminated=bool(terminated),
+        epsilon=0.0 if epsilon is None else float(epsilon),
+    )
+    return batch, float(episode_return)
+
+
+def run_episode(
+    env: Any,
+    learner: ComaLearner,
+    *,
+    seed: int,
+    rng: np.random.Generator,
+    explore: bool,
+) -> tuple[EpisodeBatch, float]:
+    """Play one episode with the learner's own policy; returns its batch and its return.
+
+    ``explore=True`` samples from π at the learner's current ε (call
+    :meth:`ComaLearner.begin_training_episode` first to anneal it, as the original does at the start
+    of every training episode); ``explore=False`` acts greedily. ``seed`` seeds the env's reset,
+    ``rng`` the action sampling. ``env`` needs the fast path
+    ``reset_arrays``/``step_arrays``/``state`` and ``config.episode_limit``.
+    """
+    return _rollout(env, learner, seed, rng, learner.epsilon if explore else None)
+
+
+def evaluate(
+    env: Any,
+    learner: ComaLearner,
+    *,
+    n_episodes: int,
+    seed: int,
+    greedy: bool = True,
+) -> NDArray[np.float64]:
+    """Returns of ``n_episodes`` clean evaluation episodes (no training, no exploration).
+
+    ``greedy=True``: argmax over the available actions (DESIGN §5.5). ``greedy=False``: the
+    original's protocol, sampling from π at ε = 0 (spec §9.3). Episode k resets the env with
+    ``child_seed(seed, "coma-eval", k)``, so the same seed gives the same episodes for any learner.
+    """
+    if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
+        raise ConfigError(f"'n_episodes' must be an int >= 1; got {n_episodes!r}.")
+    rng = None if greedy else make_rng(seed, "coma-eval-actions")
+    epsilon = None if greedy else 0.0
+    returns = np.empty(n_episodes, dtype=np.float64)
+    for k in range(n_episodes):
+        _, returns[k] = _rollout(env, learner, child_seed(seed, "coma-eval", k), rng, epsilon)
+    return returns
