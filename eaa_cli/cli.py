@@ -15,6 +15,7 @@ import os
 import sys
 from collections.abc import Callable
 from dataclasses import asdict
+from enum import Enum
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
@@ -48,6 +49,8 @@ envs_app = typer.Typer(no_args_is_help=True, help="The registered environments."
 app.add_typer(artifacts_app, name="artifacts")
 app.add_typer(logs_app, name="logs")
 app.add_typer(envs_app, name="envs")
+trees_app = typer.Typer(no_args_is_help=True, help="Inspect distilled decision trees.")
+app.add_typer(trees_app, name="trees")
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -347,6 +350,222 @@ def import_legacy_cmd(
     _render_manifest_summary(manifest, store, as_json, title="legacy teacher")
 
 
+# --- distill --------------------------------------------------------------------------------------
+class TreeInputs(str, Enum):
+    """What the distilled trees read (``eaa_cli.trees.paths.INPUT_MODES``)."""
+
+    obs = "obs"
+    obs_last_action = "obs+last_action"
+    obs_last_action_step = "obs+last_action+step"
+
+
+@app.command("distill")
+@_user_errors
+def distill_cmd(
+    ctx: typer.Context,
+    teacher: Annotated[str, typer.Option("--teacher", help="Teacher artefact id or name.")],
+    iterations: Annotated[
+        int, typer.Option("--iterations", min=1, help="VIPER iterations (original: 15).")
+    ] = 15,
+    samples: Annotated[
+        int | None,
+        typer.Option(
+            "--samples",
+            min=1,
+            help="Rows resampled per agent and iteration (default 10000; --legacy: original's).",
+            show_default=False,
+        ),
+    ] = None,
+    max_depth: Annotated[
+        int | None,
+        typer.Option(
+            "--max-depth", min=1, help="Tree depth limit (default: unlimited).", show_default=False
+        ),
+    ] = None,
+    inputs: Annotated[
+        TreeInputs | None,
+        typer.Option(
+            "--inputs",
+            help="What the trees read (default obs+last_action+step; --legacy: obs).",
+            show_default=False,
+        ),
+    ] = None,
+    rollouts: Annotated[
+        int, typer.Option("--rollouts", min=1, help="Tree-policy episodes per iteration.")
+    ] = 100,
+    eval_episodes: Annotated[
+        int,
+        typer.Option(
+            "--eval-episodes", min=1, help="Greedy episodes for tree and teacher returns."
+        ),
+    ] = 300,
+    legacy: Annotated[
+        bool,
+        typer.Option(
+            "--legacy", help="The original's VIPER: no relabelling, best-of-5 refit, dummy rows."
+        ),
+    ] = False,
+    seed: SeedOpt = 0,
+    name: NameOpt = None,
+    force: ForceOpt = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Distil a stored teacher into one decision tree per agent with VIPER (a tree artefact).
+
+    Examples: eaa distill --teacher teacher-4room --name tree-4room ;
+    eaa distill --teacher legacy-norubble --iterations 10 --max-depth 8 ;
+    eaa distill --teacher teacher-4room --legacy --name tree-4room-legacy
+    """
+    from eaa_cli.stages.distill import DistillConfig, distill
+
+    config = DistillConfig(
+        iterations=iterations,
+        samples=samples,
+        max_depth=max_depth,
+        inputs=None if inputs is None else inputs.value,
+        rollouts=rollouts,
+        eval_episodes=eval_episodes,
+        legacy=legacy,
+        seed=seed,
+    )
+    store = _store(ctx)
+    columns = [
+        TextColumn("[bold]distill[/bold] {task.fields[teacher]}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn(
+            "rows {task.fields[rows]}  fidelity {task.fields[fid]}  return {task.fields[ret]}"
+        ),
+        TimeElapsedColumn(),
+    ]
+    with Progress(
+        *columns,
+        console=err_console,
+        transient=True,
+        disable=as_json or not err_console.is_terminal,
+    ) as bar:
+        task = bar.add_task("distill", total=iterations, teacher=teacher, rows=0, fid="-", ret="-")
+
+        def on_progress(p) -> None:
+            fields = {"rows": p.n_rows}
+            if p.fidelity is not None:
+                fields.update(fid=f"{p.fidelity:.3f}", ret=f"{p.tree_return:.2f}")
+                if not as_json:
+                    err_console.print(
+                        f"iteration {p.iteration}/{p.n_iterations}: fidelity {p.fidelity:.3f}, "
+                        f"tree return {p.tree_return:.2f}, {p.n_rows} rows",
+                        highlight=False,
+                    )
+            bar.update(task, completed=p.iteration, **fields)
+
+        manifest = distill(
+            config,
+            teacher,
+            store,
+            name=name,
+            force=force,
+            command=["eaa", *sys.argv[1:]],
+            progress=on_progress,
+        )
+    _render_manifest_summary(manifest, store, as_json, title="tree")
+    if not as_json:
+        _render_tree_sizes(manifest)
+
+
+def _render_tree_sizes(manifest) -> None:
+    m = manifest.metrics
+    agents = [k.removeprefix("nodes_") for k in m if k.startswith("nodes_")]
+    table = Table(title="trees per agent")
+    for col in ("agent", "nodes", "depth", "leaves", "fidelity"):
+        table.add_column(col)
+    for agent in agents:
+        table.add_row(
+            agent,
+            str(m[f"nodes_{agent}"]),
+            str(m[f"depth_{agent}"]),
+            str(m[f"leaves_{agent}"]),
+            f"{m[f'fidelity_{agent}']:.3f}",
+        )
+    console.print(table)
+
+
+# --- trees ----------------------------------------------------------------------------------------
+class TreeFormat(str, Enum):
+    """How ``eaa trees show`` renders a tree."""
+
+    text = "text"
+    png = "png"
+
+
+@trees_app.command("show")
+@_user_errors
+def trees_show(
+    ctx: typer.Context,
+    ref: RefArg,
+    agent: Annotated[
+        str | None, typer.Option("--agent", help="Only this agent's tree (default: all).")
+    ] = None,
+    fmt: Annotated[
+        TreeFormat, typer.Option("--format", help="text rules, or a png figure.")
+    ] = TreeFormat.text,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out",
+            help="PNG file, or OUT-<agent>.png for several agents (default tree-<id>-<agent>.png).",
+            show_default=False,
+        ),
+    ] = None,
+    as_json: JsonOpt = False,
+) -> None:
+    """Render a distilled tree with feature and action names (text rules or a matplotlib figure).
+
+    Examples: eaa trees show tree-4room ;
+    eaa trees show tree-4room --agent medic --format png --out medic.png
+    """
+    from eaa_cli.registry import Registry
+    from eaa_cli.stages.distill import load_tree
+    from eaa_cli.trees.paths import plot_tree, render_tree_text
+
+    tree = load_tree(_store(ctx), ref)
+    agents = list(tree.policy.agents)
+    if agent is not None:
+        known: Registry[None] = Registry("agent")
+        for a in agents:
+            known.register(a, None)
+        known.get(agent)
+        agents = [agent]
+    tree_id = tree.manifest.id
+    if fmt is TreeFormat.png:
+        written = []
+        for a in agents:
+            if out is None:
+                path = Path(f"tree-{tree_id}-{a}.png")
+            elif len(agents) == 1:
+                path = out
+            else:
+                path = out.with_name(f"{out.stem}-{a}{out.suffix or '.png'}")
+            plot_tree(tree.policy.tree(a), path, title=f"tree {tree_id}: {a}")
+            written.append(str(path))
+        if as_json:
+            _print_json({"id": tree_id, "files": written})
+        else:
+            for path in written:
+                console.print(f"wrote {path}", highlight=False)
+        return
+    if as_json:
+        _print_json({"id": tree_id, "trees": [tree.policy.tree(a).to_dict() for a in agents]})
+        return
+    for a in agents:
+        t = tree.policy.tree(a)
+        console.print(
+            f"[bold]{a}[/bold] (tree {tree_id}, env {tree.env_id}, inputs "
+            f"{tree.policy.input_mode}): {t.node_count} nodes, depth {t.max_depth}, "
+            f"{t.n_leaves} leaves"
+        )
+        console.print(render_tree_text(t), markup=False, highlight=False)
+
+
 # --- artifacts ------------------------------------------------------------------------------------
 @artifacts_app.command("list")
 @_user_errors
@@ -377,7 +596,8 @@ def artifacts_list(
         )
         return
     table = Table(title=f"artefacts in {store.root}")
-    for col in ("id", "kind", "stage", "names", "env", "created (UTC)"):
+    table.add_column("id", no_wrap=True, min_width=12)
+    for col in ("kind", "stage", "names", "env", "created (UTC)"):
         table.add_column(col)
     for m in manifests:
         table.add_row(
@@ -403,6 +623,23 @@ def artifacts_show(ctx: typer.Context, ref: RefArg, as_json: JsonOpt = False) ->
         _print_json(_manifest_dict(manifest))
         return
     console.print_json(json.dumps(_manifest_dict(manifest), default=str))
+
+
+@artifacts_app.command("name")
+@_user_errors
+def artifacts_name(
+    ctx: typer.Context,
+    name: Annotated[str, typer.Argument(help="Alias to set (or re-point).")],
+    ref: RefArg,
+) -> None:
+    """Give an artefact an alias name (re-pointing the alias if it exists).
+
+    Example: eaa artifacts name teacher-4room c8edf7f93336
+    """
+    store = _store(ctx)
+    manifest = store.resolve(ref)
+    store.set_name(name, manifest.id)
+    console.print(f"{name} -> {manifest.kind} {manifest.id}")
 
 
 @artifacts_app.command("verify")
@@ -528,10 +765,25 @@ def logs_summary(ctx: typer.Context, run: RefArg, as_json: JsonOpt = False) -> N
     table.add_column("item")
     table.add_column("value")
     for key, value in summary.items():
+        if key == "eval":
+            for mode, curve in value.items():
+                table.add_row(f"eval ({mode})", _curve_summary(curve))
+            continue
+        if value in (None, 0, {}) and key not in ("counts", "complete"):
+            continue  # an advice-free log (a teacher's) has nothing to say about advice
         if isinstance(value, dict):
-            value = ", ".join(f"{k}: {_fmt(v)}" for k, v in value.items()) or "-"
+            value = ", ".join(f"{k}: {_fmt(v)}" for k, v in value.items())
         table.add_row(key, _fmt(value))
     console.print(table)
+
+
+def _curve_summary(curve: dict) -> str:
+    points = sorted((int(k), v) for k, v in curve.items())
+    best = max(points, key=lambda p: (p[1], -p[0]))
+    return (
+        f"{len(points)} points; first {points[0][1]:.2f} (ep {points[0][0]}), "
+        f"best {best[1]:.2f} (ep {best[0]}), last {points[-1][1]:.2f} (ep {points[-1][0]})"
+    )
 
 
 def _fmt(value: Any) -> str:

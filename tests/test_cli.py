@@ -1,4 +1,4 @@
-"""The `eaa` command line: happy paths, --json, and one-line errors for bad input (typer CliRunner)."""
+"""The `eaa` command line: happy paths, --json, and one-line errors for bad input."""
 
 from __future__ import annotations
 
@@ -164,8 +164,8 @@ def test_tampered_teacher_is_refused(trained, tmp_path) -> None:
     result = invoke(store, "evaluate", teacher_id)
     assert_one_line_error(
         result,
-        f"artefact {teacher_id}: policy.pt does not match its manifest sha256 (the file was changed "
-        f"or damaged); run `eaa artifacts verify {teacher_id}` and rebuild it with --force",
+        f"artefact {teacher_id}: policy.pt does not match its manifest sha256 (the file was "
+        f"changed or damaged); run `eaa artifacts verify {teacher_id}` and rebuild it with --force",
     )
     verified = invoke(store, "artifacts", "verify", teacher_id)
     assert verified.exit_code == 1 and "sha256 mismatch policy.pt" in verified.stdout
@@ -176,8 +176,8 @@ def test_evaluate_on_incompatible_env(trained) -> None:
     result = invoke(store, "evaluate", "tiny", "--env", "usar-14room")
     assert_one_line_error(
         result,
-        f"teacher {teacher_id} was trained on usar-4room-norubble (obs 16, 6 actions) and cannot act "
-        "in usar-14room (obs 56, 10 actions); pass an --env with the same layout",
+        f"teacher {teacher_id} was trained on usar-4room-norubble (obs 16, 6 actions) and cannot "
+        "act in usar-14room (obs 56, 10 actions); pass an --env with the same layout",
     )
 
 

@@ -1,4 +1,4 @@
-"""The train-teacher stage: determinism of ids and payloads, reuse, and exact resume after a crash."""
+"""The train-teacher stage: deterministic ids and payloads, reuse, exact resume after a crash."""
 
 from __future__ import annotations
 

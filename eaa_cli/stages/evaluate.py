@@ -50,8 +50,8 @@ def check_compatible(
     if (env.obs_dim, env.n_actions) != (obs_dim, n_actions):
         raise ConfigError(
             f"{manifest.kind} {manifest.id} was trained on {trained_on} (obs {obs_dim}, "
-            f"{n_actions} actions) and cannot act in {env_id} (obs {env.obs_dim}, {env.n_actions} actions); "
-            f"pass an --env with the same layout"
+            f"{n_actions} actions) and cannot act in {env_id} (obs {env.obs_dim}, "
+            f"{env.n_actions} actions); pass an --env with the same layout"
         )
 
 
@@ -73,7 +73,29 @@ def _evaluate_teacher(
     return teacher.manifest, env_id, returns
 
 
-EVALUATORS: dict[str, Callable] = {"teacher": _evaluate_teacher}
+def _evaluate_tree(store: ArtifactStore, ref: str, env_id: str | None, n_episodes: int, seed: int):
+    """Run a distilled tree policy: per agent, the leaf's top action among the AVAILABLE actions.
+
+    Masked fallback: when the leaf gives probability 0 to every available action, the lowest-index
+    available action is taken (``trees.paths.masked_greedy``), so the policy is deterministic and
+    never plays an illegal action. Episodes use the same seeds as a teacher's evaluation, so
+    ``eaa evaluate TREE`` and ``eaa evaluate TEACHER`` with one ``--seed`` play the same starts.
+    """
+    from eaa_cli.stages.distill import load_tree
+    from eaa_cli.trees.viper import evaluate_policy
+
+    tree = load_tree(store, ref)
+    env_id = env_id or tree.env_id
+    overrides = tree.env_overrides if env_id == tree.env_id else {}
+    env = make(env_id, **overrides)
+    check_compatible(
+        tree.manifest, tree.env_id, (tree.policy.obs_dim, tree.policy.n_actions), env, env_id
+    )
+    returns = evaluate_policy(env, tree.policy, n_episodes=n_episodes, seed=seed)
+    return tree.manifest, env_id, returns
+
+
+EVALUATORS: dict[str, Callable] = {"teacher": _evaluate_teacher, "tree": _evaluate_tree}
 
 
 def evaluate_artifact(

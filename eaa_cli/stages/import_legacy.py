@@ -1,8 +1,9 @@
-"""Stage ``import-legacy-teacher``: store the original authors' COMA weights as a ``teacher`` artefact.
+"""Stage ``import-legacy-teacher``: store the original authors' COMA weights as a teacher.
 
 Reads: a directory with the original release's ``rnn_params.pkl`` (actor) and ``critic_params.pkl``
-(critic), torch state dicts saved on a GPU. Writes (kind ``teacher``): ``policy.pt``, ``teacher.json`` and
-a greedy evaluation in the metrics. The artefact id hashes the two files' contents, not their path.
+(critic), torch state dicts saved on a GPU. Writes (kind ``teacher``): ``policy.pt``,
+``teacher.json`` and a greedy evaluation in the metrics. The artefact id hashes the two files'
+contents, not their path.
 """
 
 from __future__ import annotations
@@ -45,8 +46,8 @@ class ImportLegacyConfig:
         for name in (ACTOR_FILE, CRITIC_FILE):
             if not (Path(self.path) / name).is_file():
                 raise ConfigError(
-                    f"{Path(self.path) / name} not found; pass the directory that holds the original "
-                    f"{ACTOR_FILE} and {CRITIC_FILE} (e.g. .../Simple_4_Room/no_rubble)"
+                    f"{Path(self.path) / name} not found; pass the directory that holds the "
+                    f"original {ACTOR_FILE} and {CRITIC_FILE} (e.g. .../Simple_4_Room/no_rubble)"
                 )
         if self.eval_episodes < 1:
             raise ConfigError(f"'eval_episodes' must be an int >= 1; got {self.eval_episodes}.")

@@ -1,8 +1,9 @@
 """Teacher artefacts: how a trained (or imported) teacher is written to and read from the store.
 
-A ``teacher`` artefact holds ``policy.pt`` (torch state dicts of the learner's networks), ``teacher.json``
-(learner name, env id and config, dimensions, feature and action names) and, when trained here, the
-learning curve and the event log. Every payload is hash-checked by the store before it is loaded.
+A ``teacher`` artefact holds ``policy.pt`` (torch state dicts of the learner's networks),
+``teacher.json`` (learner name, env id and config, dimensions, feature and action names) and, when
+trained here, the learning curve and the event log. Every payload is hash-checked by the store
+before it is loaded.
 """
 
 from __future__ import annotations

@@ -1,13 +1,13 @@
 """Stage ``train-teacher``: train a COMA team from scratch and store it as a ``teacher`` artefact.
 
-Reads: nothing but its config. Writes (kind ``teacher``): ``policy.pt``, ``teacher.json``, ``curve.json``
-(clean greedy evaluations: training episode -> mean/std return) and ``events.mcap`` (``/episode`` per
-training episode, ``/eval`` per evaluation).
+Reads: nothing but its config. Writes (kind ``teacher``): ``policy.pt``, ``teacher.json``,
+``curve.json`` (clean greedy evaluations: training episode -> mean/std return) and ``events.mcap``
+(``/episode`` per training episode, ``/eval`` per evaluation).
 
-Training is resumable: every ``checkpoint_every`` episodes (and on Ctrl-C) the learner state and the
-history so far are saved in the store's scratch directory for this artefact id; ``resume=True`` continues
-from there. Every episode draws from generators derived from (seed, episode index), so a resumed run ends
-with exactly the same artefact as an uninterrupted one.
+Training is resumable: every ``checkpoint_every`` episodes the learner state and the history so far
+are saved in the store's scratch directory for this artefact id; ``resume=True`` continues from
+there. Every episode draws from generators derived from (seed, episode index), so a resumed run
+ends with exactly the same artefact as an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -80,7 +80,7 @@ class TrainTeacherConfig:
 
 @dataclass(frozen=True)
 class TrainProgress:
-    """What the training loop reports after each episode (the CLI draws its progress bar from it)."""
+    """What the training loop reports after each episode (the CLI's progress bar reads it)."""
 
     episode: int
     n_episodes: int

@@ -1,0 +1,330 @@
+"""The distill stage and its CLI: a tiny COMA teacher distilled end to end; artefacts; errors."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from eaa_cli.cli import app
+from eaa_cli.envs import make
+from eaa_cli.errors import CorruptArtifactError
+from eaa_cli.learners.coma import evaluate as coma_evaluate
+from eaa_cli.seeding import child_seed
+from eaa_cli.stages.distill import (
+    ComaOracle,
+    DistillConfig,
+    distill,
+    load_tree,
+    load_tree_estimators,
+)
+from eaa_cli.stages.import_legacy import ImportLegacyConfig, import_legacy_teacher
+from eaa_cli.stages.teachers import load_teacher
+from eaa_cli.stages.train_teacher import TrainTeacherConfig, train_teacher
+from eaa_cli.store import ArtifactStore
+from eaa_cli.trees.paths import TreePolicy
+from eaa_cli.trees.viper import EVAL_SEED_KEY, collect_teacher_rollouts, evaluate_policy
+
+runner = CliRunner()
+REFERENCE = Path(__file__).resolve().parents[2] / "shared" / "reference" / "usar_legacy_teachers"
+SMALL = DistillConfig(
+    iterations=3,
+    samples=2000,
+    teacher_episodes=20,
+    rollouts=20,
+    heldout_episodes=20,
+    eval_episodes=30,
+)
+
+
+def invoke(store: Path, *args: str):
+    return runner.invoke(app, ["--store", str(store), *args])
+
+
+def store_contents(store: Path) -> list[str]:
+    return sorted(str(p.relative_to(store)) for p in store.rglob("*") if ".locks" not in p.parts)
+
+
+@pytest.fixture(scope="module")
+def distilled(tmp_path_factory):
+    """A 400-episode COMA teacher on the no-rubble 4-room and its distilled trees."""
+    root = tmp_path_factory.mktemp("store")
+    store = ArtifactStore(root)
+    teacher = train_teacher(
+        TrainTeacherConfig(
+            env="usar-4room-norubble", episodes=400, eval_every=400, eval_episodes=10, seed=1
+        ),
+        store,
+        name="tiny-teacher",
+    )
+    tree = distill(SMALL, "tiny-teacher", store, name="tiny-tree")
+    return root, store, teacher, tree
+
+
+def test_manifest_contents(distilled) -> None:
+    _, store, teacher, tree = distilled
+    assert tree.kind == "tree" and tree.stage == "distill"
+    assert tree.inputs == [teacher.id]
+    assert set(tree.outputs) == {"tree.json", "tree.pkl", "viper_log.json"}
+    assert tree.config["env"] == "usar-4room-norubble" and tree.config["iterations"] == 3
+    assert tree.config["viper"]["input_mode"] == "obs+last_action+step"
+    m = tree.metrics
+    for agent in ("medic", "engineer"):
+        doc = json.loads(store.file(tree, "tree.json").read_text())["trees"]
+        entry = next(t for t in doc if t["agent"] == agent)
+        assert m[f"nodes_{agent}"] == entry["node_count"] == len(entry["feature"])
+        assert m[f"depth_{agent}"] == entry["max_depth"]
+        assert m[f"leaves_{agent}"] == entry["n_leaves"]
+        assert 0.0 <= m[f"fidelity_{agent}"] <= 1.0
+    assert m["fidelity"] == pytest.approx((m["fidelity_medic"] + m["fidelity_engineer"]) / 2)
+    log = json.loads(store.file(tree, "viper_log.json").read_text())
+    assert [r["iteration"] for r in log] == [0, 1, 2, 3]
+    best = next(r for r in log if r["iteration"] == m["best_iteration"] and r["phase"] == "viper")
+    assert best["rollout_return"] == max(r["rollout_return"] for r in log[1:])
+
+
+def test_returns_are_measured_on_the_same_episodes(distilled) -> None:
+    _, store, teacher, tree = distilled
+    loaded, learner = load_tree(store, tree.id), load_teacher(store, teacher.id).learner
+    env = make("usar-4room-norubble")
+    seed = child_seed(SMALL.seed, "evaluate")
+    tree_returns = evaluate_policy(env, loaded.policy, n_episodes=30, seed=seed)
+    teacher_returns = coma_evaluate(env, learner, n_episodes=30, seed=seed)
+    assert tree.metrics["tree_return"] == pytest.approx(tree_returns.mean())
+    assert tree.metrics["teacher_return"] == pytest.approx(teacher_returns.mean())
+
+
+def test_json_and_pickle_give_identical_predictions(distilled) -> None:
+    _, store, teacher, tree = distilled
+    policy = load_tree(store, tree.id).policy
+    estimators = load_tree_estimators(store, tree.id)
+    assert list(estimators) == ["medic", "engineer"]
+    loaded = load_teacher(store, teacher.id)
+    states = collect_teacher_rollouts(
+        loaded.make_env(), ComaOracle(loaded.learner), n_episodes=50, seed=9, key="test"
+    )
+    inputs = states.inputs(policy)
+    for i, agent in enumerate(policy.agents):
+        x = inputs[:, i]
+        np.testing.assert_array_equal(policy.tree(agent).predict(x), estimators[agent].predict(x))
+        batch = policy.tree(agent).explain(x)
+        indicator = estimators[agent].decision_path(x)
+        for k in range(0, x.shape[0], 7):
+            expected = indicator.indices[indicator.indptr[k] : indicator.indptr[k + 1]].tolist()
+            assert list(batch[k].node_ids) == expected
+
+
+def test_rerun_reuses_and_rebuild_is_identical(distilled) -> None:
+    root, store, _, tree = distilled
+    before = store_contents(root)
+    again = distill(SMALL, "tiny-teacher", store)
+    assert again.id == tree.id and store_contents(root) == before
+    rebuilt = distill(SMALL, "tiny-teacher", store, force=True)
+    assert rebuilt.id == tree.id
+    assert rebuilt.outputs["tree.json"] == tree.outputs["tree.json"]
+    assert rebuilt.outputs["viper_log.json"] == tree.outputs["viper_log.json"]
+    other = distill(DistillConfig(**{**SMALL.__dict__, "seed": 5}), "tiny-teacher", store)
+    assert other.id != tree.id
+
+
+def test_tree_json_loads_without_pickle(distilled) -> None:
+    _, store, _, tree = distilled
+    doc = json.loads(store.file(tree, "tree.json").read_text())
+    assert doc["env"] == "usar-4room-norubble" and doc["teacher"] == tree.inputs[0]
+    policy = TreePolicy.from_dict(doc)
+    env = make("usar-4room-norubble")
+    assert policy.obs_dim == env.obs_dim
+    assert policy.feature_names[: env.obs_dim] == env.feature_names
+    assert policy.feature_names[env.obs_dim :][-1] == "steps taken"
+
+
+def test_coma_oracle_plays_exactly_like_the_teacher(distilled) -> None:
+    """Driven through the oracle (query, then record), the teacher's greedy episodes are its own."""
+    _, store, teacher, _ = distilled
+    loaded = load_teacher(store, teacher.id)
+    env = loaded.make_env()
+    via_oracle = collect_teacher_rollouts(
+        env, ComaOracle(loaded.learner), n_episodes=25, seed=4, key=EVAL_SEED_KEY
+    )
+    own = coma_evaluate(env, loaded.learner, n_episodes=25, seed=4)
+    assert via_oracle.returns.tolist() == own.tolist()
+    assert np.all(via_oracle.executed == via_oracle.teacher_actions)
+
+
+def test_viper_settings_per_mode_and_env() -> None:
+    paper = DistillConfig().viper_config(make("usar-4room"))
+    assert (paper.n_samples, paper.inputs, paper.legacy) == (10000, "obs+last_action+step", False)
+    four = DistillConfig(legacy=True).viper_config(make("usar-4room"))
+    # the original: 1000 samples, keep teacher episodes shorter than 15 * 0.6 = 9 steps, obs only
+    assert (four.n_samples, four.legacy_max_length, four.legacy_min_return) == (1000, 9, None)
+    assert four.inputs == "obs"
+    fourteen = DistillConfig(legacy=True).viper_config(make("usar-14room"))
+    assert (fourteen.n_samples, fourteen.legacy_max_length) == (200000, None)
+    assert fourteen.legacy_min_return == 20.0
+    custom = DistillConfig(legacy=True, samples=50, inputs="obs+last_action")
+    assert custom.viper_config(make("usar-4room")).n_samples == 50
+    assert custom.viper_config(make("usar-4room")).inputs == "obs+last_action"
+
+
+# --- CLI ---------------------------------------------------------------------------------------
+
+
+def test_cli_distill_show_evaluate(distilled) -> None:
+    root, store, _, _ = distilled
+    result = invoke(
+        root,
+        "distill",
+        "--teacher",
+        "tiny-teacher",
+        "--iterations",
+        "2",
+        "--rollouts",
+        "10",
+        "--samples",
+        "500",
+        "--eval-episodes",
+        "20",
+        "--name",
+        "cli-tree",
+    )
+    assert result.exit_code == 0, result.output
+    assert "iteration 2/2: fidelity" in result.stderr
+    assert "trees per agent" in result.stdout and "tree_return" in result.stdout
+    tree_id = store.resolve("cli-tree").id
+    shown = invoke(root, "trees", "show", "cli-tree", "--agent", "engineer")
+    assert shown.exit_code == 0, shown.output
+    assert shown.stdout.startswith(f"engineer (tree {tree_id}, env usar-4room-norubble")
+    assert "→" in shown.stdout and "medic" not in shown.stdout.splitlines()[0]
+    evaluated = invoke(root, "evaluate", "cli-tree", "--episodes", "20", "--json")
+    assert evaluated.exit_code == 0, evaluated.output
+    report = json.loads(evaluated.stdout)
+    assert report["kind"] == "tree" and report["env"] == "usar-4room-norubble"
+    policy = load_tree(store, "cli-tree").policy
+    expected = evaluate_policy(
+        make("usar-4room-norubble"),
+        policy,
+        n_episodes=20,
+        seed=child_seed(0, "evaluate"),
+    )
+    assert report["returns"] == expected.tolist()
+
+
+def test_cli_wiring_passes_options_to_the_stage(distilled, monkeypatch) -> None:
+    root, _, _, tree = distilled
+    seen = {}
+
+    def fake_distill(config, teacher, store, **kwargs):
+        seen.update(config=config, teacher=teacher, name=kwargs["name"], force=kwargs["force"])
+        return tree
+
+    monkeypatch.setattr("eaa_cli.stages.distill.distill", fake_distill)
+    args = ["--iterations", "4", "--samples", "300", "--max-depth", "6", "--inputs", "obs"]
+    args += ["--rollouts", "7", "--eval-episodes", "9", "--legacy", "--seed", "2", "--force"]
+    result = invoke(root, "distill", "--teacher", "tiny-teacher", *args, "--name", "n1")
+    assert result.exit_code == 0, result.output
+    assert seen["config"] == DistillConfig(
+        iterations=4,
+        samples=300,
+        max_depth=6,
+        inputs="obs",
+        rollouts=7,
+        eval_episodes=9,
+        legacy=True,
+        seed=2,
+    )
+    assert (seen["teacher"], seen["name"], seen["force"]) == ("tiny-teacher", "n1", True)
+
+
+def test_cli_trees_show_png(distilled, tmp_path) -> None:
+    root, *_ = distilled
+    out = tmp_path / "t.png"
+    result = invoke(root, "trees", "show", "tiny-tree", "--format", "png", "--out", str(out))
+    assert result.exit_code == 0, result.output
+    for agent in ("medic", "engineer"):
+        assert (tmp_path / f"t-{agent}.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def _one_line_error(result, message: str) -> None:
+    assert result.exit_code == 1, result.output
+    assert "Traceback" not in result.output
+    assert result.stderr.strip() == f"error: {message}"
+
+
+def test_cli_errors_are_one_line(distilled) -> None:
+    root, store, _, tree = distilled
+    before = store_contents(root)
+    _one_line_error(
+        invoke(root, "distill", "--teacher", "tiny-tree"),
+        f"artefact {tree.id} is a tree, not a teacher; pass a teacher id "
+        "(list them with `eaa artifacts list --kind teacher`)",
+    )
+    _one_line_error(
+        invoke(root, "distill", "--teacher", "no-such-teacher"),
+        f"no artefact 'no-such-teacher' in {root}; list them with `eaa artifacts list`",
+    )
+    _one_line_error(
+        invoke(root, "trees", "show", "tiny-teacher"),
+        f"artefact {store.resolve('tiny-teacher').id} is a teacher, not a tree; pass a tree id "
+        "(list them with `eaa artifacts list --kind tree`)",
+    )
+    _one_line_error(
+        invoke(root, "trees", "show", "tiny-tree", "--agent", "medik"),
+        "unknown agent 'medik'. Did you mean 'medic'? Valid: medic, engineer",
+    )
+    usage = invoke(root, "distill", "--teacher", "tiny-teacher", "--max-depth", "0")
+    assert usage.exit_code == 2
+    assert store_contents(root) == before
+
+
+def test_tampered_pickle_is_never_unpickled(distilled, tmp_path) -> None:
+    root, store, _, _ = distilled
+    # a copy of the store whose tree.pkl now runs code when unpickled
+    copy = tmp_path / "store"
+    shutil.copytree(root, copy)
+    victim = ArtifactStore(copy)
+    manifest = victim.resolve("tiny-tree")
+    marker = tmp_path / "pwned"
+
+    class Evil:
+        def __reduce__(self):
+            return (Path.write_text, (marker, "x"))
+
+    (victim.path(manifest) / "tree.pkl").write_bytes(pickle.dumps(Evil()))
+    fix = f"run `eaa artifacts verify {manifest.id}` and rebuild it with --force"
+    message = (
+        f"artefact {manifest.id}: tree.pkl does not match its manifest sha256 "
+        f"(the file was changed or damaged); {fix}"
+    )
+    with pytest.raises(CorruptArtifactError, match="tree.pkl does not match"):
+        load_tree_estimators(victim, "tiny-tree")
+    _one_line_error(invoke(copy, "evaluate", "tiny-tree"), message)
+    _one_line_error(invoke(copy, "trees", "show", "tiny-tree"), message)
+    assert not marker.exists()
+
+
+# --- the authors' teachers (slow) ----------------------------------------------------------------
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not REFERENCE.exists(), reason="reference teachers not available")
+@pytest.mark.parametrize(
+    ("subdir", "env_id"),
+    [
+        ("Simple_4_Room/no_rubble", "usar-4room-norubble"),
+        ("Simple_4_Room/seen_rubble", "usar-4room"),
+    ],
+)
+def test_legacy_teachers_distil_to_matching_trees(tmp_path, subdir, env_id) -> None:
+    store = ArtifactStore(tmp_path)
+    teacher = import_legacy_teacher(
+        ImportLegacyConfig(path=REFERENCE / subdir, env=env_id, eval_episodes=10), store
+    )
+    tree = distill(DistillConfig(), teacher.id, store)
+    m = tree.metrics
+    assert m["fidelity"] >= 0.95, m
+    assert m["tree_return"] >= 0.95 * m["teacher_return"], m
