@@ -9,7 +9,7 @@ STAMP := $(VENV)/.eaa-installed
 DEMO_EPISODES ?= 16000
 DEMO_SEED ?= 2
 
-.PHONY: install test test-all lint format bench demo clean-store help
+.PHONY: install test test-all lint format bench demo help
 
 help:
 	@echo "make demo | test | test-all | lint | format | bench | install"
@@ -39,7 +39,10 @@ format: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_usar.py
+	$(BIN)/python benchmarks/bench_distill.py
 
 demo: $(STAMP)
 	$(BIN)/eaa train-teacher --env usar-4room --episodes $(DEMO_EPISODES) --seed $(DEMO_SEED) --name demo-teacher
 	$(BIN)/eaa evaluate demo-teacher --env usar-4room --episodes 300
+	$(BIN)/eaa distill --teacher demo-teacher --seed 0 --name demo-tree
+	$(BIN)/eaa trees show demo-tree --agent medic
