@@ -1,7 +1,39 @@
-"""eaa: Explainable Action Advising (Guo et al., ICRA 2023) as a command-line toolkit and Python API."""
+"""eaa: Explainable Action Advising (Guo et al., ICRA 2023) as a command-line toolkit and API.
+
+What a notebook needs is importable from here; heavy modules (torch, sklearn) load on first use::
+
+    import eaa_cli
+    store = eaa_cli.ArtifactStore("artifacts")
+    teacher = eaa_cli.train_teacher(eaa_cli.TrainTeacherConfig(env="usar-4room-norubble"), store)
+    tree = eaa_cli.distill(eaa_cli.DistillConfig(), teacher.id, store)
+"""
 
 from __future__ import annotations
 
+import importlib
+from typing import Any
+
 __version__ = "0.1.0"
 
-__all__ = ["__version__"]
+_EXPORTS = {
+    "make": "eaa_cli.envs",
+    "list_envs": "eaa_cli.envs",
+    "ArtifactStore": "eaa_cli.store",
+    "read_events": "eaa_cli.events",
+    "summarize": "eaa_cli.events",
+    "TrainTeacherConfig": "eaa_cli.stages.train_teacher",
+    "train_teacher": "eaa_cli.stages.train_teacher",
+    "DistillConfig": "eaa_cli.stages.distill",
+    "distill": "eaa_cli.stages.distill",
+    "load_tree": "eaa_cli.stages.distill",
+    "load_teacher": "eaa_cli.stages.teachers",
+    "evaluate_artifact": "eaa_cli.stages.evaluate",
+}
+
+__all__ = ["__version__", *_EXPORTS]
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    raise AttributeError(f"module 'eaa_cli' has no attribute {name!r}")

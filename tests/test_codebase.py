@@ -25,7 +25,7 @@ LAYERS = {
     "errors": 0,
     "registry": 0,
     "seeding": 0,
-    "__init__": 0,
+    "__init__": 5,  # the package root re-exports the public API (lazily)
 }
 
 BANNED_RNG = re.compile(
@@ -94,3 +94,12 @@ def test_modules_state_their_api(path: Path) -> None:
             and getattr(n.target, "id", "") == "__all__"
             for n in tree.body
         ), f"{path} has no __all__"
+
+
+def test_package_root_exports_resolve() -> None:
+    import eaa_cli
+
+    for name in eaa_cli.__all__:
+        assert getattr(eaa_cli, name) is not None, name
+    with pytest.raises(AttributeError, match="has no attribute 'nope'"):
+        eaa_cli.nope  # noqa: B018
