@@ -489,6 +489,203 @@ def _render_tree_sizes(manifest) -> None:
     console.print(table)
 
 
+# --- advise ---------------------------------------------------------------------------------------
+class HeuristicName(str, Enum):
+    """Advising heuristics (``eaa_cli.advising.heuristics.HEURISTICS``)."""
+
+    early = "early"
+    alternative = "alternative"
+    importance = "importance"
+    mistake = "mistake"
+
+
+class AdviseMethod(str, Enum):
+    """Advising methods (``eaa_cli.advising.student.METHODS``)."""
+
+    eaa = "eaa"
+    aa = "aa"
+    none = "none"
+
+
+class TeacherMode(str, Enum):
+    """Who advises: the teacher network, or its distilled tree alone."""
+
+    network = "network"
+    tree = "tree"
+
+
+@app.command("advise")
+@_user_errors
+def advise_cmd(
+    ctx: typer.Context,
+    teacher: Annotated[str, typer.Option("--teacher", help="Teacher artefact id or name.")],
+    tree: Annotated[
+        str | None,
+        typer.Option("--tree", help="Tree distilled from the teacher (needed for eaa)."),
+    ] = None,
+    heuristic: Annotated[
+        HeuristicName, typer.Option("--heuristic", help="When the teacher advises.")
+    ] = HeuristicName.mistake,
+    method: Annotated[
+        AdviseMethod,
+        typer.Option("--method", help="eaa: with explanations; aa: advice only; none."),
+    ] = AdviseMethod.eaa,
+    budget: Annotated[
+        int | None,
+        typer.Option(
+            "--budget",
+            help="Advised (agent, step) pairs (default 4-room 10000, 14-room 30000).",
+            show_default=False,
+        ),
+    ] = None,
+    episodes: Annotated[
+        int | None,
+        typer.Option(
+            "--episodes",
+            min=1,
+            help="Training episodes (default 4-room 5000, 14-room 16000).",
+            show_default=False,
+        ),
+    ] = None,
+    seed: SeedOpt = 0,
+    decay: Annotated[
+        float,
+        typer.Option("--decay", min=0.0, max=1.0, help="Reuse decay γ (reuse w.p. γ^episode)."),
+    ] = 1.0,
+    threshold: Annotated[
+        float | None,
+        typer.Option(
+            "--threshold",
+            help="Importance threshold (default 4-room 1.5 / 3, 14-room 2).",
+            show_default=False,
+        ),
+    ] = None,
+    eval_every: Annotated[
+        int | None,
+        typer.Option(
+            "--eval-every",
+            min=1,
+            help="Episodes between evaluations (default episodes // 200).",
+            show_default=False,
+        ),
+    ] = None,
+    eval_episodes: Annotated[
+        int, typer.Option("--eval-episodes", min=1, help="Greedy episodes per evaluation.")
+    ] = 20,
+    teacher_mode: Annotated[
+        TeacherMode, typer.Option("--teacher-mode", help="network, or the tree alone.")
+    ] = TeacherMode.network,
+    legacy_eval: Annotated[
+        bool,
+        typer.Option("--legacy-eval", help="Also evaluate with the original's mixed protocol."),
+    ] = False,
+    allow_foreign_tree: Annotated[
+        bool,
+        typer.Option("--allow-foreign-tree", help="Accept a tree distilled from another teacher."),
+    ] = False,
+    name: NameOpt = None,
+    force: ForceOpt = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Train a student with an advising teacher (EAA or plain AA) and store the run.
+
+    Examples: eaa advise --teacher teacher-4room --tree tree-4room --heuristic mistake ;
+    eaa advise --teacher teacher-4room --tree tree-4room --heuristic early --method aa --seed 1 ;
+    eaa advise --teacher teacher-4room --tree tree-4room --episodes 500 --budget 2000 --name demo
+    """
+    from eaa_cli.stages.advise import AdviseConfig, advise
+
+    config = AdviseConfig(
+        heuristic=heuristic.value,
+        method=method.value,
+        episodes=episodes,
+        budget=budget,
+        threshold=threshold,
+        reuse_decay=decay,
+        eval_every=eval_every,
+        eval_episodes=eval_episodes,
+        teacher_mode=teacher_mode.value,
+        legacy_eval=legacy_eval,
+        allow_foreign_tree=allow_foreign_tree,
+        seed=seed,
+    )
+    store = _store(ctx)
+    columns = [
+        TextColumn(f"[bold]advise[/bold] {method.value}-{heuristic.value}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn(
+            "return {task.fields[ret]:.2f}  budget {task.fields[budget]}  "
+            "model {task.fields[size]}  eval {task.fields[ev]}"
+        ),
+        TimeElapsedColumn(),
+    ]
+    with Progress(
+        *columns,
+        console=err_console,
+        transient=True,
+        disable=as_json or not err_console.is_terminal,
+    ) as bar:
+        task = bar.add_task("advise", total=episodes, ret=0.0, budget="-", size=0, ev="-")
+
+        def on_progress(p) -> None:
+            fields = {
+                "ret": p.recent_return,
+                "budget": p.budget_left,
+                "size": p.internal_model_size,
+            }
+            if p.eval_return is not None:
+                fields["ev"] = f"{p.eval_return:.2f}"
+            bar.update(task, completed=p.episode, total=p.n_episodes, **fields)
+
+        manifest = advise(
+            config,
+            teacher,
+            tree,
+            store,
+            name=name,
+            force=force,
+            command=["eaa", *sys.argv[1:]],
+            progress=on_progress,
+        )
+    _render_manifest_summary(manifest, store, as_json, title="run")
+
+
+def _show_internal(ctx: typer.Context, ref: str, agent: str | None, as_json: bool) -> None:
+    """``eaa trees show RUN --internal``: the student's reconstructed trees of a run."""
+    from eaa_cli.registry import Registry
+    from eaa_cli.trees.memory import InternalModel, render_internal_text
+
+    store = _store(ctx)
+    manifest = store.resolve(ref, kind="run")
+    doc = json.loads(store.file(manifest, "internal_model.json").read_text())
+    models = {m["agent"]: m for m in doc["models"]}
+    if not models:
+        raise EaaError(
+            f"run {manifest.id} ({manifest.config.get('method')}) has no internal model; "
+            "only eaa runs keep explanations"
+        )
+    agents = list(models)
+    if agent is not None:
+        known: Registry[None] = Registry("agent")
+        for a in agents:
+            known.register(a, None)
+        known.get(agent)
+        agents = [agent]
+    if as_json:
+        _print_json({"id": manifest.id, **doc, "models": [models[a] for a in agents]})
+        return
+    for a in agents:
+        m = models[a]
+        console.print(
+            f"[bold]{a}[/bold] (internal model of run {manifest.id}, tree {doc['tree']}): "
+            f"{m['n_nodes']} nodes, {len(m['explanations'])} distinct explanations, "
+            f"{m['n_received']} received"
+        )
+        text = render_internal_text(InternalModel.from_dict(m), action_names=doc["action_names"])
+        console.print(text, markup=False, highlight=False)
+
+
 # --- trees ----------------------------------------------------------------------------------------
 class TreeFormat(str, Enum):
     """How ``eaa trees show`` renders a tree."""
@@ -516,17 +713,27 @@ def trees_show(
             show_default=False,
         ),
     ] = None,
+    internal: Annotated[
+        bool,
+        typer.Option("--internal", help="REF is a run: show the student's internal model."),
+    ] = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Render a distilled tree with feature and action names (text rules or a matplotlib figure).
 
     Examples: eaa trees show tree-4room ;
-    eaa trees show tree-4room --agent medic --format png --out medic.png
+    eaa trees show tree-4room --agent medic --format png --out medic.png ;
+    eaa trees show demo-run --internal --agent medic
     """
     from eaa_cli.registry import Registry
     from eaa_cli.stages.distill import load_tree
     from eaa_cli.trees.paths import plot_tree, render_tree_text
 
+    if internal:
+        if fmt is not TreeFormat.text:
+            raise EaaError("--internal renders text only; drop --format png")
+        _show_internal(ctx, ref, agent, as_json)
+        return
     tree = load_tree(_store(ctx), ref)
     agents = list(tree.policy.agents)
     if agent is not None:
@@ -563,7 +770,7 @@ def trees_show(
             f"{tree.policy.input_mode}): {t.node_count} nodes, depth {t.max_depth}, "
             f"{t.n_leaves} leaves"
         )
-        console.print(render_tree_text(t), markup=False, highlight=False)
+        console.print(render_tree_text(t), markup=False, highlight=False, soft_wrap=True)
 
 
 # --- artifacts ------------------------------------------------------------------------------------
