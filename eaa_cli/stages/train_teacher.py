@@ -28,10 +28,10 @@ from eaa_cli.envs import make, spec
 from eaa_cli.errors import ConfigError
 from eaa_cli.events import Episode, Eval, EventWriter
 from eaa_cli.learners import LEARNERS
-from eaa_cli.learners.coma import ComaConfig, run_episode
+from eaa_cli.learners.coma import ComaConfig, ComaLearner, run_episode
 from eaa_cli.seeding import child_seed, make_rng
 from eaa_cli.stages.teachers import make_learner, write_teacher_files
-from eaa_cli.store import ArtifactStore, Manifest
+from eaa_cli.store import ArtifactStore, Build, Manifest
 
 __all__ = ["TrainTeacherConfig", "TrainProgress", "train_teacher"]
 
@@ -89,7 +89,9 @@ class TrainProgress:
     eval_return: float | None
 
 
-def _evaluate_at(env, learner, config: TrainTeacherConfig, episode: int) -> dict[str, Any]:
+def _evaluate_at(
+    env: Any, learner: ComaLearner, config: TrainTeacherConfig, episode: int
+) -> dict[str, Any]:
     """A clean greedy evaluation (no exploration, no update) after ``episode`` training episodes."""
     returns, lengths = [], []
     for k in range(config.eval_episodes):
@@ -151,7 +153,7 @@ def train_teacher(
     name: str | None = None,
     force: bool = False,
     resume: bool = False,
-    checkpoint_every: int = 1000,
+    checkpoint_every: int = 500,
     command: list[str] | None = None,
     progress: Callable[[TrainProgress], None] | None = None,
 ) -> Manifest:
@@ -165,7 +167,7 @@ def train_teacher(
     with store.build(
         kind="teacher",
         stage="train-teacher",
-        config=_config_dict(config),
+        config=asdict(config),
         inputs=[],
         seed=config.seed,
         command=command or [],
@@ -173,22 +175,23 @@ def train_teacher(
     ) as build:
         if build.reused:
             logger.info("teacher %s already built; reusing it", build.id)
-            manifest = build.manifest
         else:
             _train(config, build, resume, checkpoint_every, progress)
             build.wall_time_s = time.perf_counter() - started
-            manifest = None
-    manifest = manifest or build.manifest
+    manifest = build.manifest
     if name:
         store.set_name(name, manifest.id)
     return manifest
 
 
-def _config_dict(config: TrainTeacherConfig) -> dict[str, Any]:
-    return asdict(config)
-
-
-def _train(config, build, resume, checkpoint_every, progress) -> None:
+def _train(
+    config: TrainTeacherConfig,
+    build: Build,
+    resume: bool,
+    checkpoint_every: int,
+    progress: Callable[[TrainProgress], None] | None,
+) -> None:
+    """The loop: one episode and one update at a time, evaluations, checkpoints, payloads."""
     env = make(config.env, **config.env_overrides)
     eval_env = make(config.env, **config.env_overrides)
     learner = make_learner(env, config.coma, child_seed(config.seed, "learner"))
@@ -292,5 +295,7 @@ def _train(config, build, resume, checkpoint_every, progress) -> None:
     }
 
 
-def _checkpoint_state(learner, history, episode, clock) -> dict[str, Any]:
+def _checkpoint_state(
+    learner: ComaLearner, history: list[dict[str, Any]], episode: int, clock: int
+) -> dict[str, Any]:
     return {"learner": learner.state_dict(), "history": history, "episode": episode, "clock": clock}
