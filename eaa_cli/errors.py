@@ -1,9 +1,9 @@
 """User-facing error types.
 
-Every error a user can cause (a bad option, an unknown name, a missing or corrupt artefact) raises a
-subclass of :class:`EaaError`. Its message is one line that names the offending value and the next step.
-``eaa_cli.cli.main`` turns these into ``error: <message>`` on stderr and exit code 1; anything else is a bug
-and keeps its traceback.
+Every error a user can cause (a bad option, an unknown name, a missing or corrupt artefact) raises
+a subclass of :class:`EaaError`. Its message is one line that names the offending value and the next
+step. The CLI turns these into ``error: <message>`` on stderr and exit code 1; anything else is a
+bug and keeps its traceback.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """A small name -> object registry with "did you mean" errors.
 
-Every user-facing name (env ids, learners, heuristics, methods, figures) resolves through one of these,
-as Gymnasium's ``register``/``make`` and scikit-learn's ``CRITERIA_CLF`` dicts do.
+Every user-facing name (env ids, learners, heuristics, methods, figures) resolves through one of
+these, as Gymnasium's ``register``/``make`` and scikit-learn's ``CRITERIA_CLF`` dicts do.
 """
 
 from __future__ import annotations

@@ -1,8 +1,9 @@
 """The one place where seeds become random generators.
 
-Everything random in eaa derives from one integer seed through ``numpy.random.SeedSequence``; nothing
-touches a global RNG. Network initialisation is the one torch operation that draws from torch's default
-generator, so it happens inside :func:`torch_init_seed`, which forks and restores that generator.
+Everything random in eaa derives from one integer seed through ``numpy.random.SeedSequence``;
+nothing touches a global RNG. Network initialisation is the one torch operation that draws from
+torch's default generator, so it happens inside :func:`torch_init_seed`, which forks and restores
+that generator.
 """
 
 from __future__ import annotations
@@ -13,7 +14,14 @@ from collections.abc import Iterator
 
 import numpy as np
 
-__all__ = ["stable_hash", "seed_sequence", "make_rng", "child_seed", "torch_generator", "torch_init_seed"]
+__all__ = [
+    "stable_hash",
+    "seed_sequence",
+    "make_rng",
+    "child_seed",
+    "torch_generator",
+    "torch_init_seed",
+]
 
 
 def stable_hash(*parts: object) -> int:
@@ -23,7 +31,7 @@ def stable_hash(*parts: object) -> int:
 
 
 def seed_sequence(seed: int, *keys: object) -> np.random.SeedSequence:
-    """A SeedSequence for ``seed``, specialised by string/int ``keys`` (e.g. ``"env"``, ``"learner"``)."""
+    """A SeedSequence for ``seed``, specialised by string or int ``keys`` (e.g. ``"env"``)."""
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ValueError(f"seed must be an int >= 0; got {seed!r}")
     return np.random.SeedSequence([int(seed), *(stable_hash(k) for k in keys)])
@@ -35,7 +43,7 @@ def make_rng(seed: int, *keys: object) -> np.random.Generator:
 
 
 def child_seed(seed: int, *keys: object) -> int:
-    """A derived int seed in [0, 2**31 - 1), for APIs that take ints (env reset, sklearn random_state)."""
+    """A derived int seed in [0, 2**31 - 1), for APIs that take ints (env reset, sklearn)."""
     return int(seed_sequence(seed, *keys).generate_state(1, dtype=np.uint32)[0] % (2**31 - 1))
 
 
