@@ -680,10 +680,11 @@ def _show_internal(ctx: typer.Context, ref: str, agent: str | None, as_json: boo
         console.print(
             f"[bold]{a}[/bold] (internal model of run {manifest.id}, tree {doc['tree']}): "
             f"{m['n_nodes']} nodes, {len(m['explanations'])} distinct explanations, "
-            f"{m['n_received']} received"
+            f"{m['n_received']} received",
+            soft_wrap=True,
         )
         text = render_internal_text(InternalModel.from_dict(m), action_names=doc["action_names"])
-        console.print(text, markup=False, highlight=False)
+        console.print(text, markup=False, highlight=False, soft_wrap=True)
 
 
 # --- trees ----------------------------------------------------------------------------------------

@@ -1,0 +1,224 @@
+"""Benchmark: the internal model's µs per state, and the event-logging overhead of an advised run.
+
+1. Internal model: the medic's internal model is grown from the explanations of every state the
+   student meets in a short EAA run (so it holds the branches an advised student would have);
+   then ``InternalModel.decide`` answers a batch of tree inputs (one numpy step per stored level)
+   and ``decide_one`` answers them one at a time. Target: <= 5 µs per state, batched.
+2. Logging overhead: the same ``early`` EAA training episodes (same seed, hence the same advice)
+   with every event written to ``events.mcap`` versus no event log. Each variant is run
+   ``--repeats`` times, alternating, and the minimum is kept. Target: <= 15 % overhead.
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_advise.py                   # teacher-4room, tree-4room
+    .venv/bin/python benchmarks/bench_advise.py --episodes 500 --store /tmp/astore
+
+Without the named teacher and tree in the store, a 1000-episode teacher and a 2-iteration tree
+are built in a temp store first (a few seconds). The last line is one JSON object.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from eaa_cli.advising.heuristics import HeuristicConfig, make_heuristic  # noqa: E402
+from eaa_cli.advising.student import (  # noqa: E402
+    METHODS,
+    Student,
+    StudentConfig,
+    run_training_episode,
+)
+from eaa_cli.advising.teacher import Teacher  # noqa: E402
+from eaa_cli.errors import ArtifactNotFoundError  # noqa: E402
+from eaa_cli.events import EventWriter  # noqa: E402
+from eaa_cli.learners.coma import ComaConfig  # noqa: E402
+from eaa_cli.seeding import child_seed, make_rng  # noqa: E402
+from eaa_cli.stages.distill import DistillConfig, distill, load_tree  # noqa: E402
+from eaa_cli.stages.teachers import load_teacher, make_learner  # noqa: E402
+from eaa_cli.stages.train_teacher import TrainTeacherConfig, train_teacher  # noqa: E402
+from eaa_cli.store import ArtifactStore  # noqa: E402
+from eaa_cli.trees.memory import InternalModel  # noqa: E402
+from eaa_cli.trees.paths import tree_inputs  # noqa: E402
+
+
+def _inputs(store_dir: str, teacher: str, tree: str) -> tuple[ArtifactStore, str, str]:
+    store = ArtifactStore(store_dir)
+    try:
+        load_teacher(store, teacher)
+        load_tree(store, tree)
+        return store, teacher, tree
+    except ArtifactNotFoundError:
+        tmp = ArtifactStore(tempfile.mkdtemp(prefix="bench-advise-"))
+        m = train_teacher(TrainTeacherConfig(episodes=1000, eval_every=1000, eval_episodes=5), tmp)
+        t = distill(
+            DistillConfig(iterations=2, samples=1000, teacher_episodes=20, rollouts=10),
+            m.id,
+            tmp,
+        )
+        return tmp, m.id, t.id
+
+
+def _setup(store, teacher_ref, tree_ref, seed):
+    loaded = load_teacher(store, teacher_ref)
+    tree = load_tree(store, tree_ref)
+    env = loaded.make_env()
+    agents = tuple(env.possible_agents)
+    teacher = Teacher(
+        network=loaded.learner,
+        tree=tree.policy,
+        heuristic=make_heuristic("early", HeuristicConfig(), n_agents=len(agents)),
+        budget=10_000,
+    )
+    student = Student(
+        learner=make_learner(env, ComaConfig(), child_seed(seed, "student")),
+        agents=agents,
+        method=METHODS.get("eaa"),
+        n_features=tree.policy.n_features,
+        n_actions=env.n_actions,
+        input_mode=tree.policy.input_mode,
+        config=StudentConfig(),
+        tree_id=tree.manifest.id,
+    )
+    return env, teacher, student, tree.policy
+
+
+def _train(env, teacher, student, episodes, seed, log, collect=None):
+    clock = 0
+    for j in range(episodes):
+        student.learner.begin_training_episode()
+        res = run_training_episode(
+            env,
+            student,
+            teacher,
+            episode_idx=j,
+            seed=child_seed(seed, "train-env", j),
+            rng=make_rng(seed, "train-act", j),
+            heuristic="early",
+            log=log,
+            clock=clock,
+        )
+        student.learner.update(res.batch)
+        clock += res.length
+        if collect is not None:
+            collect(res.batch)
+    return clock
+
+
+def _time_run(store, teacher, tree, episodes, seed, logged: bool) -> tuple[float, int]:
+    env, t, s, _ = _setup(store, teacher, tree, seed)
+    with tempfile.TemporaryDirectory() as tmp:
+        if logged:
+            with EventWriter(Path(tmp) / "events.mcap", metadata={"bench": "1"}) as writer:
+
+                def log(event, at):
+                    writer.write(event, clock=at)
+
+                start = time.perf_counter()
+                _train(env, t, s, episodes, seed, log)
+                elapsed = time.perf_counter() - start
+                n = writer.n_messages
+        else:
+            start = time.perf_counter()
+            _train(env, t, s, episodes, seed, None)
+            elapsed = time.perf_counter() - start
+            n = 0
+    return elapsed, n
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--store", default="artifacts")
+    parser.add_argument("--teacher", default="teacher-4room")
+    parser.add_argument("--tree", default="tree-4room")
+    parser.add_argument("--episodes", type=int, default=300)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    store, teacher, tree = _inputs(args.store, args.teacher, args.tree)
+
+    # --- 1. internal model: grow it from the explanations of the states of a short EAA run
+    env, t, s, policy = _setup(store, teacher, tree, args.seed)
+    states: list[np.ndarray] = []
+
+    def collect(batch) -> None:
+        prev = np.vstack([np.full((1, batch.actions.shape[1]), -1), batch.actions[:-1]])
+        steps = np.arange(batch.n_steps)
+        x = tree_inputs(
+            batch.obs[:-1], prev, steps, n_actions=policy.n_actions, mode=policy.input_mode
+        )
+        states.append(x[:, 0])
+
+    _train(env, t, s, 200, args.seed, None, collect)
+    X = np.concatenate(states).astype(np.float32)
+    medic = policy.trees[0]
+    model = InternalModel(n_features=policy.n_features, agent="medic").fit(
+        list(medic.explain(X[::2]))  # half the states: the other half includes unseen ones
+    )
+    X_big = np.tile(X, (max(1, 20000 // len(X)), 1))
+    model.decide(X_big[:100])  # compile the arrays outside the timing
+    reps = 20
+    start = time.perf_counter()
+    for _ in range(reps):
+        actions, _ = model.decide(X_big)
+    batched_us = (time.perf_counter() - start) / (reps * len(X_big)) * 1e6
+    n_one = min(len(X), 5000)
+    start = time.perf_counter()
+    for x in X[:n_one]:
+        model.decide_one(x)
+    one_us = (time.perf_counter() - start) / n_one * 1e6
+    decided = float(np.mean(actions != -1))
+    print(
+        f"internal model: {model.n_nodes} nodes (teacher tree {medic.node_count}), depth "
+        f"{model.max_depth}; {len(X_big)} states: batched {batched_us:.3f} µs/state, one at a "
+        f"time {one_us:.2f} µs/state; decided {decided:.1%}"
+    )
+
+    # --- 2. logging overhead on identical early runs
+    off, on, n_events = [], [], 0
+    for _ in range(args.repeats):
+        elapsed, _ = _time_run(store, teacher, tree, args.episodes, args.seed, logged=False)
+        off.append(elapsed)
+        elapsed, n_events = _time_run(store, teacher, tree, args.episodes, args.seed, logged=True)
+        on.append(elapsed)
+    overhead = min(on) / min(off) - 1.0
+    per_event_us = (min(on) - min(off)) / max(1, n_events) * 1e6
+    print(
+        f"early EAA, {args.episodes} episodes: logging off {min(off):.2f} s, on {min(on):.2f} s "
+        f"({n_events} events, {per_event_us:.0f} µs each) -> overhead {overhead:+.1%}; "
+        f"{args.episodes / min(on):.0f} episodes/s logged"
+    )
+    print(
+        json.dumps(
+            {
+                "benchmark": "advise",
+                "internal_model_nodes": model.n_nodes,
+                "internal_model_batched_us_per_state": round(batched_us, 4),
+                "internal_model_one_us_per_state": round(one_us, 3),
+                "decided_fraction": round(decided, 4),
+                "episodes": args.episodes,
+                "logging_off_s": round(min(off), 3),
+                "logging_on_s": round(min(on), 3),
+                "n_events": n_events,
+                "logging_overhead": round(overhead, 4),
+                "logging_us_per_event": round(per_event_us, 1),
+                "episodes_per_s": round(args.episodes / min(on), 1),
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()

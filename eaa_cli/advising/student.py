@@ -1,0 +1,446 @@
+"""The advised student: per step and per agent, reuse, ask or act (paper Alg. 1, DESIGN.md §5.1).
+
+For agent i at step t of training episode j:
+
+(a) if the internal model decides an action for this state (and it is available) and
+    ``U < γ^j`` (γ = ``reuse_decay``), take it (a ``/reuse`` event);
+(b) else if the teacher has budget and the heuristic fires, take the teacher's action; with EAA the
+    confident explanation is stored in the internal model at once (``/advice``, ``/explanation``);
+(c) else take the student's own sampled action.
+
+The COMA learner is trained on the EXECUTED actions (advised, reused or its own), and the teacher
+network sees every step with those executed actions. Methods (:data:`METHODS`): ``eaa`` (with the
+internal model), ``aa`` (plain action advising: same heuristics and budget, no explanation, no
+memory; spec §7.1) and ``none`` (no teacher).
+
+Evaluation (:func:`run_eval_episode`) is clean and greedy, with no teacher and no budget: the
+*deployed* student (internal model, else its policy) or the *policy* alone. ``legacy`` evaluation
+reproduces the original's mixed protocol (teacher advising for free while budget remains, the
+internal model, actions sampled at ε = 0; spec §9.3).
+
+Reads and writes nothing; events go to the ``log`` callback the stage passes (None = no logging).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from eaa_cli.advising.teacher import Teacher
+from eaa_cli.errors import ConfigError
+from eaa_cli.events import Advice, Condition, Explanation, Reuse
+from eaa_cli.learners.coma import ComaLearner, EpisodeBatch, greedy_actions, sample_actions
+from eaa_cli.registry import Registry
+from eaa_cli.trees.memory import UNDECIDED, InternalModel
+from eaa_cli.trees.paths import Explanation as DecisionPath
+from eaa_cli.trees.paths import tree_inputs
+
+__all__ = [
+    "Method",
+    "METHODS",
+    "StudentConfig",
+    "Student",
+    "EpisodeResult",
+    "run_training_episode",
+    "run_eval_episode",
+]
+
+logger = logging.getLogger(__name__)
+
+EventLog = Callable[[Any, int], None]
+"""``log(event, clock)``: where a run's events go."""
+
+
+@dataclass(frozen=True)
+class Method:
+    """An advising method: whether a teacher advises and whether the student keeps explanations."""
+
+    name: str
+    uses_teacher: bool
+    uses_memory: bool
+
+
+METHODS: Registry[Method] = Registry("method")
+"""``eaa`` (advice + explanations + internal model), ``aa`` (advice only), ``none``."""
+METHODS.register("eaa", Method("eaa", uses_teacher=True, uses_memory=True))
+METHODS.register("aa", Method("aa", uses_teacher=True, uses_memory=False))
+METHODS.register("none", Method("none", uses_teacher=False, uses_memory=False))
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+
+
+@dataclass(frozen=True, kw_only=True)
+class StudentConfig:
+    """The per-step switches of the advised student (defaults = paper)."""
+
+    reuse_decay: float = 1.0
+    """reuse decay γ (paper Alg. 1): reuse with probability γ^j in training episode j; 1.0 = never
+    decay (the original's decay_ratio)"""
+    legacy_ask_only_before_first_tree: bool = False
+    """consult the teacher only while no internal model was built (the shipped EAA.py, spec §5.7)"""
+    legacy_rebuild_every: int | None = None
+    """store explanations only at every N-th training episode, rebuilding from all kept ones, while
+    budget remains (the original: 1000; spec §5.4); None = store each at once (paper)"""
+    legacy_teacher_epsilon: bool = False
+    """the teacher network samples at the student's ε instead of acting greedily (spec §9.5)"""
+
+    def __post_init__(self) -> None:
+        g = self.reuse_decay
+        if isinstance(g, bool) or not isinstance(g, (int, float)) or not 0.0 <= g <= 1.0:
+            raise ConfigError(f"'reuse_decay' must be a float in [0, 1]; got {g!r}.")
+        n = self.legacy_rebuild_every
+        if n is not None and (not _is_int(n) or n < 1):
+            raise ConfigError(f"'legacy_rebuild_every' must be None or an int >= 1; got {n!r}.")
+
+
+@dataclass
+class Student:
+    """The student team: its COMA learner, one internal model per agent, and its counters.
+
+    Parameters
+    ----------
+    learner : the student's COMA learner (trained on the executed actions)
+    agents : agent names, in env order
+    method : ``eaa``, ``aa`` or ``none``
+    n_features, n_actions, input_mode : what the teacher's trees read (``paths.tree_inputs``)
+    config : the per-step switches
+    tree_id : artefact id of the tree the explanations come from (for the events)
+    """
+
+    learner: ComaLearner
+    agents: tuple[str, ...]
+    method: Method
+    n_features: int
+    n_actions: int
+    input_mode: str
+    config: StudentConfig = field(default_factory=StudentConfig)
+    tree_id: str = ""
+
+    def __post_init__(self) -> None:
+        n = len(self.agents)
+        self.models: list[InternalModel] | None = (
+            [InternalModel(n_features=self.n_features, agent=a).fit([]) for a in self.agents]
+            if self.method.uses_memory
+            else None
+        )
+        self.model_built = False
+        """True once an internal model exists (first stored explanation, or first legacy rebuild)"""
+        self.n_advice = [0] * n
+        self.n_explanations = [0] * n
+        """explanations attached to training advice (received)"""
+        self.n_reuse = [0] * n
+        self._kept: list[list[tuple[DecisionPath, int]]] = [[] for _ in range(n)]  # legacy rebuild
+        self._pending: list[list[tuple[DecisionPath, int]]] = [[] for _ in range(n)]
+
+    @property
+    def model_sizes(self) -> list[int]:
+        """Internal model size (nodes) per agent; zeros without memory."""
+        if self.models is None:
+            return [0] * len(self.agents)
+        return [m.n_nodes for m in self.models]
+
+    def reuse_probability(self, episode_idx: int) -> float:
+        """γ^j for training episode j (0-based)."""
+        return float(self.config.reuse_decay**episode_idx)
+
+    def _store(self, agent_idx: int, explanation: DecisionPath, action: int) -> None:
+        assert self.models is not None
+        if self.config.legacy_rebuild_every is None:
+            self.models[agent_idx].add(explanation, action)
+            self.model_built = True
+        else:
+            self._pending[agent_idx].append((explanation, action))
+
+    def end_training_episode(self, episode_idx: int, budget_left: int) -> None:
+        """Legacy rebuild bookkeeping after training episode ``episode_idx`` (0-based).
+
+        The original kept an episode's agreed pairs only if budget remained after it (so the
+        episode that exhausts the budget loses its pairs) and rebuilt every N episodes while
+        budget remained (spec §5.2, §5.4).
+        """
+        every = self.config.legacy_rebuild_every
+        if every is None or self.models is None:
+            return
+        for i in range(len(self.agents)):
+            if budget_left > 0:
+                self._kept[i].extend(self._pending[i])
+            self._pending[i] = []
+        if (episode_idx + 1) % every == 0 and budget_left > 0:
+            for i, model in enumerate(self.models):
+                model.fit([e for e, _ in self._kept[i]], [a for _, a in self._kept[i]])
+            self.model_built = True
+
+
+@dataclass
+class EpisodeResult:
+    """One played episode."""
+
+    batch: EpisodeBatch | None
+    """the training batch (None for evaluation episodes)"""
+    episode_return: float
+    length: int
+    terminated: bool
+    n_advice: int = 0
+    n_explanations: int = 0
+    n_reuse: int = 0
+
+
+def _conditions(path: DecisionPath) -> list[Condition]:
+    return [
+        Condition(
+            feature_idx=c.feature_idx,
+            feature_name=c.feature_name,
+            op=c.op,
+            threshold=c.threshold,
+            value=c.value,
+        )
+        for c in path.conditions
+    ]
+
+
+def run_training_episode(
+    env: Any,
+    student: Student,
+    teacher: Teacher | None,
+    *,
+    episode_idx: int,
+    seed: int,
+    rng: np.random.Generator,
+    heuristic: str = "",
+    log: EventLog | None = None,
+    clock: int = 0,
+) -> EpisodeResult:
+    """Play training episode ``episode_idx`` with advice; the caller then updates the learner.
+
+    Call ``student.learner.begin_training_episode()`` first (it anneals ε). ``seed`` resets the env,
+    ``rng`` draws the student's actions and the reuse coins. Events are logged at clock
+    ``clock + t`` (t = step in the episode).
+    """
+    learner = student.learner
+    limit = int(env.config.episode_limit)
+    n, n_actions = learner.n_agents, learner.n_actions
+    agents = student.agents
+    models = student.models
+    cfg = student.config
+    b_obs = np.zeros((limit + 1, n, learner.obs_dim), dtype=np.float32)
+    b_states = np.zeros((limit + 1, learner.state_dim), dtype=np.float32)
+    b_masks = np.zeros((limit + 1, n, n_actions), dtype=np.int8)
+    b_actions = np.zeros((limit, n), dtype=np.int64)
+    b_rewards = np.zeros(limit, dtype=np.float32)
+    epsilon = learner.epsilon
+    reuse_p = student.reuse_probability(episode_idx)
+    needs_x = models is not None or (teacher is not None and teacher.tree is not None)
+    counts = [0, 0, 0]  # advice, explanations, reuse
+
+    obs, masks = env.reset_arrays(seed)
+    b_obs[0], b_masks[0], b_states[0] = obs, masks, env.state()
+    learner.start_episode()
+    if teacher is not None:
+        teacher.start_episode()
+    prev = np.full(n, -1, dtype=np.int64)
+    episode_return, terminated, t = 0.0, False, 0
+    while t < limit:
+        logits = learner.step_logits(obs)
+        proposal = sample_actions(logits, masks, epsilon, rng)
+        x = (
+            tree_inputs(obs, prev, t, n_actions=student.n_actions, mode=student.input_mode)
+            if needs_x
+            else None
+        )
+        if teacher is not None:
+            teacher.observe(
+                obs,
+                masks,
+                x,
+                student_logits=logits,
+                epsilon=epsilon if cfg.legacy_teacher_epsilon else None,
+                rng=rng,
+            )
+        executed = proposal.copy()
+        for i in range(n):
+            # --- (a) the internal model decides, and the reuse coin says yes
+            if models is not None:
+                action, leaf, eid = models[i].decide_one(x[i])
+                if action != UNDECIDED and masks[i, action] > 0:
+                    if reuse_p >= 1.0 or rng.random() < reuse_p:
+                        executed[i] = action
+                        counts[2] += 1
+                        student.n_reuse[i] += 1
+                        if log is not None:
+                            log(
+                                Reuse(
+                                    episode=episode_idx,
+                                    step=t,
+                                    agent=agents[i],
+                                    leaf_id=leaf,
+                                    action=action,
+                                    explanation_ids=[eid],
+                                ),
+                                clock + t,
+                            )
+                        continue
+            # --- (b) ask the teacher: budget left and the heuristic fires
+            if teacher is None or teacher.budget <= 0:
+                continue
+            if cfg.legacy_ask_only_before_first_tree and student.model_built:
+                continue
+            advice = teacher.advise(
+                i,
+                student_action=int(proposal[i]),
+                tree_input=None if x is None else x[i],
+                training=True,
+            )
+            if advice is None:
+                continue
+            executed[i] = advice.action
+            counts[0] += 1
+            student.n_advice[i] += 1
+            path = advice.explanation
+            stored = path is not None and models is not None
+            if path is not None:
+                counts[1] += 1
+                student.n_explanations[i] += 1
+                if stored:
+                    student._store(i, path, advice.action)
+            if log is not None:
+                log(
+                    Advice(
+                        episode=episode_idx,
+                        step=t,
+                        agent=agents[i],
+                        heuristic=heuristic,
+                        importance=advice.importance,
+                        teacher_action=advice.action,
+                        student_action=int(proposal[i]),
+                        executed_action=advice.action,
+                        budget_left=advice.budget_left,
+                        explanation_attached=path is not None,
+                        no_explanation_reason=advice.no_explanation_reason,
+                    ),
+                    clock + t,
+                )
+                if path is not None:
+                    log(
+                        Explanation(
+                            episode=episode_idx,
+                            step=t,
+                            agent=agents[i],
+                            tree_id=student.tree_id,
+                            leaf_id=path.leaf_id,
+                            conditions=_conditions(path),
+                            leaf_action=path.leaf_action,
+                            leaf_action_name=path.leaf_action_name,
+                            confidence=path.confidence,
+                            stored=stored,
+                        ),
+                        clock + t,
+                    )
+            # (c) otherwise the student's own proposal stays in ``executed``
+        learner.record_actions(executed)
+        if teacher is not None:
+            teacher.record(executed)
+        obs, masks, reward, terminated, truncated, _ = env.step_arrays(executed)
+        b_actions[t], b_rewards[t] = executed, reward
+        prev = executed
+        t += 1
+        b_obs[t], b_masks[t], b_states[t] = obs, masks, env.state()
+        episode_return += reward
+        if terminated or truncated:
+            break
+    batch = EpisodeBatch(
+        obs=b_obs[: t + 1],
+        states=b_states[: t + 1],
+        actions=b_actions[:t],
+        masks=b_masks[: t + 1],
+        rewards=b_rewards[:t],
+        terminated=bool(terminated),
+        epsilon=float(epsilon),
+    )
+    return EpisodeResult(
+        batch=batch,
+        episode_return=float(episode_return),
+        length=t,
+        terminated=bool(terminated),
+        n_advice=counts[0],
+        n_explanations=counts[1],
+        n_reuse=counts[2],
+    )
+
+
+def run_eval_episode(
+    env: Any,
+    student: Student,
+    *,
+    seed: int,
+    deployed: bool,
+    teacher: Teacher | None = None,
+    rng: np.random.Generator | None = None,
+) -> EpisodeResult:
+    """One evaluation episode; no learning, no budget use, no storing.
+
+    ``deployed`` uses the internal model where it decides (an available action), else the greedy
+    policy; otherwise the greedy policy alone. With ``teacher`` (and ``rng``) it is the original's
+    mixed protocol instead: internal model, else the teacher's free advice while budget remains
+    (the heuristic is still called, so its counters advance as in the original), else an action
+    sampled at ε = 0.
+    """
+    learner = student.learner
+    limit = int(env.config.episode_limit)
+    n = learner.n_agents
+    models = student.models if (deployed or teacher is not None) else None
+    legacy = teacher is not None
+    needs_x = models is not None or (legacy and teacher.tree is not None)
+    obs, masks = env.reset_arrays(seed)
+    learner.start_episode()
+    if legacy:
+        assert rng is not None, "the legacy evaluation samples actions; pass an rng"
+        teacher.start_episode()
+    prev = np.full(n, -1, dtype=np.int64)
+    episode_return, terminated, t = 0.0, False, 0
+    while t < limit:
+        logits = learner.step_logits(obs)
+        if legacy:
+            actions = sample_actions(logits, masks, 0.0, rng)
+        else:
+            actions = greedy_actions(logits, masks)
+        x = (
+            tree_inputs(obs, prev, t, n_actions=student.n_actions, mode=student.input_mode)
+            if needs_x
+            else None
+        )
+        if legacy:
+            teacher.observe(obs, masks, x, student_logits=logits)
+        proposal = actions.copy()
+        for i in range(n):
+            if models is not None:
+                action, _, _ = models[i].decide_one(x[i])
+                if action != UNDECIDED and masks[i, action] > 0:
+                    actions[i] = action
+                    continue
+            if legacy and teacher.budget > 0:
+                advice = teacher.advise(
+                    i,
+                    student_action=int(proposal[i]),
+                    tree_input=None if x is None else x[i],
+                    training=False,
+                )
+                if advice is not None:
+                    actions[i] = advice.action
+        learner.record_actions(actions)
+        if legacy:
+            teacher.record(actions)
+        obs, masks, reward, terminated, truncated, _ = env.step_arrays(actions)
+        prev = actions
+        t += 1
+        episode_return += reward
+        if terminated or truncated:
+            break
+    return EpisodeResult(
+        batch=None, episode_return=float(episode_return), length=t, terminated=bool(terminated)
+    )

@@ -1,0 +1,588 @@
+"""Stage ``advise``: train a COMA student with a teacher that advises (EAA, AA) or without (none).
+
+Reads: a ``teacher`` artefact and (for EAA, or a tree-only teacher) a ``tree`` artefact distilled
+from it; both are hash-checked by the store before they are loaded. Writes (kind ``run``, inputs
+``[teacher id, tree id]``):
+
+- ``curves.json``: one point per evaluation (training episode, deployed and policy greedy eval
+  returns, the legacy-protocol return with ``legacy_eval``, mean training return since the last
+  point, budget left, internal model size per agent, cumulative advice / explanation / reuse
+  counts), plus per-training-episode arrays (return, length, budget left, advice, explanations,
+  reuse);
+- ``student.pt`` (the final student's actor and critic state dicts) and ``student.json``;
+- ``internal_model.json``: the student's internal model per agent (``trees.memory``);
+- ``teacher.json``: the teacher's description (env, agents, feature and action names), copied;
+- ``events.mcap``: every ``/advice``, ``/explanation``, ``/reuse``, ``/episode`` and ``/eval`` event
+  (DESIGN.md §4), at a logical clock = env steps done, flushed at every episode end.
+
+Semantics are DESIGN.md §5 (see :mod:`eaa_cli.advising.student`); defaults are the paper's, and the
+original's quirks are ``legacy_*`` switches. Defaults per env family (spec/usar_original.md §3.4):
+4-room budget 10,000, thresholds importance 1.5 / mistake 3, 5,000 episodes; 14-room budget
+30,000, thresholds 2 / 2, 16,000 episodes. Evaluation runs every ``episodes // 200`` training
+episodes (so a curve has 201 points) with 20 greedy episodes on fixed starts (the same starts at
+every point and for every method with one seed). A tree must come from the same env as the
+teacher; a tree distilled from another teacher is refused unless ``allow_foreign_tree``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import torch
+
+from eaa_cli.advising.heuristics import (
+    HEURISTICS,
+    HeuristicConfig,
+    default_budget,
+    default_threshold,
+    make_heuristic,
+)
+from eaa_cli.advising.student import (
+    METHODS,
+    Student,
+    StudentConfig,
+    run_eval_episode,
+    run_training_episode,
+)
+from eaa_cli.advising.teacher import Teacher
+from eaa_cli.errors import ConfigError
+from eaa_cli.events import Episode, Eval, EventWriter
+from eaa_cli.learners.coma import ComaConfig
+from eaa_cli.seeding import child_seed, make_rng
+from eaa_cli.stages.distill import LoadedTree, load_tree
+from eaa_cli.stages.teachers import INFO_FILE, LoadedTeacher, load_teacher, make_learner
+from eaa_cli.store import ArtifactStore, Manifest
+
+__all__ = [
+    "AdviseConfig",
+    "AdviseSettings",
+    "AdviseProgress",
+    "advise",
+    "area_under_curve",
+    "DEFAULT_EPISODES",
+    "CURVES_FILE",
+    "MODEL_FILE",
+    "EVENTS_FILE",
+]
+
+logger = logging.getLogger(__name__)
+
+CURVES_FILE = "curves.json"
+MODEL_FILE = "internal_model.json"
+EVENTS_FILE = "events.mcap"
+STUDENT_FILE = "student.pt"
+STUDENT_INFO_FILE = "student.json"
+
+DEFAULT_EPISODES: dict[str, int] = {"4room": 5000, "14room": 16000}
+"""Training episodes per env family (the paper's lengths)."""
+
+_CURVE_POINTS = 200  # eval_every default = episodes // 200, so a curve has >= 200 points
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
+
+
+@dataclass(frozen=True, kw_only=True)
+class AdviseConfig:
+    """Everything that determines an advised run besides its inputs (and so its artefact id)."""
+
+    heuristic: str = "mistake"
+    """advising heuristic: early, alternative, importance or mistake (paper §IV)"""
+    method: str = "eaa"
+    """eaa (advice + explanations + internal model), aa (advice only) or none (no teacher)"""
+    episodes: int | None = None
+    """training episodes; None = the paper's per env family (4-room 5,000, 14-room 16,000)"""
+    budget: int | None = None
+    """advised (agent, step) pairs in training; None = per env family (10,000 / 30,000)"""
+    threshold: float | None = None
+    """importance threshold for importance / mistake; None = per env family (spec §3.4)"""
+    alternative_every: int = 4
+    """alternative heuristic period k (original: 4)"""
+    reuse_decay: float = 1.0
+    """reuse decay γ (paper Alg. 1); 1.0 = never decay"""
+    eval_every: int | None = None
+    """training episodes between evaluations; None = max(1, episodes // 200)"""
+    eval_episodes: int = 20
+    """greedy episodes per evaluation point and curve"""
+    teacher_mode: Literal["network", "tree"] = "network"
+    """network: the teacher network advises, I(s) from its logits; tree: the tree advises, I(s)
+    from the student's own logits (the original's 3-dt)"""
+    allow_foreign_tree: bool = False
+    """accept a tree distilled from another teacher (same env and sizes)"""
+    legacy_ask_only_before_first_tree: bool = False
+    """consult the teacher only until the first internal model exists (shipped EAA.py, spec §5.7)"""
+    legacy_rebuild_every: int | None = None
+    """store explanations only every N episodes while budget remains (original: 1000, §5.4)"""
+    legacy_shared_alternative_counter: bool = False
+    """one alternative counter shared by both agents (original; starves the medic, §3.3)"""
+    legacy_eval: bool = False
+    """also evaluate with the original's mixed protocol (free advice, sampled actions, §9.3)"""
+    legacy_teacher_epsilon: bool = False
+    """the teacher network samples at the student's ε (original, §9.5)"""
+    seed: int = 0
+    """the one seed every random draw derives from"""
+    coma: ComaConfig = field(default_factory=ComaConfig)
+    """the student's COMA hyperparameters (the original's values)"""
+
+    def __post_init__(self) -> None:
+        HEURISTICS.get(self.heuristic)  # UnknownNameError with "did you mean"
+        METHODS.get(self.method)
+        for name in ("episodes", "eval_every"):
+            value = getattr(self, name)
+            if value is not None and (not _is_int(value) or value < 1):
+                raise ConfigError(f"'{name}' must be an int >= 1; got {value!r}.")
+        if not _is_int(self.eval_episodes) or self.eval_episodes < 1:
+            raise ConfigError(f"'eval_episodes' must be an int >= 1; got {self.eval_episodes!r}.")
+        if self.budget is not None and (not _is_int(self.budget) or self.budget < 0):
+            raise ConfigError(f"'budget' must be an int >= 0; got {self.budget!r}.")
+        if self.teacher_mode not in ("network", "tree"):
+            raise ConfigError(
+                f"'teacher_mode' must be one of network, tree; got {self.teacher_mode!r}."
+            )
+        if not _is_int(self.seed) or self.seed < 0:
+            raise ConfigError(f"'seed' must be an int >= 0; got {self.seed!r}.")
+        if self.legacy_eval and self.method == "none":
+            raise ConfigError("'legacy_eval' needs a teacher; got method 'none'.")
+        # the sub-configs validate the rest
+        self.heuristic_config()
+        self.student_config()
+
+    def heuristic_config(self, family: str = "4room") -> HeuristicConfig:
+        """The heuristic's parameters for an env family."""
+        threshold = self.threshold
+        if threshold is None:
+            threshold = default_threshold(family, self.heuristic)
+        return HeuristicConfig(
+            threshold=threshold,
+            alternative_every=self.alternative_every,
+            legacy_shared_alternative_counter=self.legacy_shared_alternative_counter,
+        )
+
+    def student_config(self) -> StudentConfig:
+        """The student's per-step switches."""
+        return StudentConfig(
+            reuse_decay=self.reuse_decay,
+            legacy_ask_only_before_first_tree=self.legacy_ask_only_before_first_tree,
+            legacy_rebuild_every=self.legacy_rebuild_every,
+            legacy_teacher_epsilon=self.legacy_teacher_epsilon,
+        )
+
+    def settings(self, family: str) -> AdviseSettings:
+        """The concrete numbers for an env family (``"4room"``, ``"14room"``)."""
+        episodes = self.episodes or DEFAULT_EPISODES.get(family, DEFAULT_EPISODES["4room"])
+        return AdviseSettings(
+            family=family,
+            episodes=episodes,
+            budget=default_budget(family) if self.budget is None else int(self.budget),
+            threshold=self.heuristic_config(family).threshold,
+            eval_every=self.eval_every or max(1, episodes // _CURVE_POINTS),
+        )
+
+
+@dataclass(frozen=True)
+class AdviseSettings:
+    """The per-env numbers an :class:`AdviseConfig` resolves to (they enter the artefact id)."""
+
+    family: str
+    episodes: int
+    budget: int
+    threshold: float | None
+    eval_every: int
+
+    @property
+    def eval_points(self) -> list[int]:
+        """Training-episode counts at which the student is evaluated (0, every k, and the end)."""
+        return list(range(0, self.episodes, self.eval_every)) + [self.episodes]
+
+
+@dataclass(frozen=True)
+class AdviseProgress:
+    """What the run reports after each training episode (the CLI draws its bar from it)."""
+
+    episode: int
+    n_episodes: int
+    recent_return: float
+    """mean training return of the last 100 episodes"""
+    budget_left: int
+    internal_model_size: int
+    """internal model nodes summed over agents"""
+    eval_return: float | None
+    """deployed eval return, when this episode was an evaluation point"""
+
+
+def _check_inputs(config: AdviseConfig, teacher: LoadedTeacher, tree: LoadedTree | None) -> None:
+    method = METHODS.get(config.method)
+    if tree is None:
+        if method.uses_memory:
+            raise ConfigError(
+                f"method '{config.method}' needs a tree; pass --tree (distill one with "
+                f"`eaa distill --teacher {teacher.manifest.id}`)"
+            )
+        if config.teacher_mode == "tree" and method.uses_teacher:
+            raise ConfigError("teacher_mode 'tree' needs a tree; pass --tree")
+        return
+    t_id, tr_id = teacher.manifest.id, tree.manifest.id
+    if tree.env_id != teacher.env_id or tree.env_overrides != teacher.env_overrides:
+        raise ConfigError(
+            f"tree {tr_id} was distilled on env {tree.env_id} but teacher {t_id} acts in "
+            f"{teacher.env_id}; pass a tree of this env (`eaa distill --teacher {t_id}`)"
+        )
+    sizes = (tree.policy.obs_dim, tree.policy.n_actions, tree.policy.n_agents)
+    want = (teacher.learner.obs_dim, teacher.learner.n_actions, teacher.learner.n_agents)
+    if sizes != want:
+        raise ConfigError(
+            f"tree {tr_id} reads (obs, actions, agents) {sizes} but teacher {t_id} has {want}; "
+            f"pass a tree distilled from this teacher"
+        )
+    if tree.teacher_id != t_id and not config.allow_foreign_tree:
+        raise ConfigError(
+            f"tree {tr_id} was distilled from teacher {tree.teacher_id}, not from {t_id}; pass "
+            f"that teacher, a tree of this one, or --allow-foreign-tree"
+        )
+
+
+def advise(
+    config: AdviseConfig,
+    teacher: str,
+    tree: str | None,
+    store: ArtifactStore,
+    *,
+    name: str | None = None,
+    force: bool = False,
+    command: list[str] | None = None,
+    progress: Callable[[AdviseProgress], None] | None = None,
+) -> Manifest:
+    """Run the advised training of ``config`` and return the ``run`` artefact's manifest.
+
+    ``teacher`` and ``tree`` are ids, prefixes or aliases (``tree`` may be None for ``aa`` with the
+    network teacher and for ``none``). A finished artefact with the same id is returned as is
+    unless ``force``.
+
+    Raises
+    ------
+    ArtifactNotFoundError, WrongArtifactKindError : an input is unknown or of the wrong kind.
+    CorruptArtifactError : an input's payloads do not match its manifest.
+    ConfigError : the tree does not belong to the teacher's env or teacher, or is missing.
+
+    Examples
+    --------
+    >>> from eaa_cli.stages.advise import AdviseConfig, advise               # doctest: +SKIP
+    >>> m = advise(AdviseConfig(heuristic="mistake"), "teacher-4room", "tree-4room",
+    ...            ArtifactStore("artifacts"))
+    >>> m.metrics["budget_exhaustion_episode"], m.metrics["auc_deployed"]   # doctest: +SKIP
+    """
+    torch.set_num_threads(1)
+    started = time.perf_counter()
+    loaded = load_teacher(store, teacher)
+    loaded_tree = load_tree(store, tree) if tree is not None else None
+    _check_inputs(config, loaded, loaded_tree)
+    env = loaded.make_env()
+    family = str(getattr(env.config, "layout", "4room"))
+    settings = config.settings(family)
+    inputs = [loaded.manifest.id] + ([loaded_tree.manifest.id] if loaded_tree else [])
+    with store.build(
+        kind="run",
+        stage="advise",
+        config={**asdict(config), "env": loaded.env_id, "settings": asdict(settings)},
+        inputs=inputs,
+        seed=config.seed,
+        command=command or [],
+        force=force,
+    ) as build:
+        if build.reused:
+            logger.info("run %s already built; reusing it", build.id)
+        else:
+            build.metrics = _run(config, settings, loaded, loaded_tree, env, build, store, progress)
+            build.wall_time_s = time.perf_counter() - started
+    manifest = build.manifest
+    assert manifest is not None
+    if name:
+        store.set_name(name, manifest.id)
+        manifest = store.resolve(manifest.id)
+    return manifest
+
+
+def _evaluate(
+    student: Student,
+    env: Any,
+    seeds: list[int],
+    *,
+    deployed: bool,
+) -> list[tuple[float, int]]:
+    out = []
+    for s in seeds:
+        res = run_eval_episode(env, student, seed=s, deployed=deployed)
+        out.append((res.episode_return, res.length))
+    return out
+
+
+def _eval_event(episode: int, mode: str, results: list[tuple[float, int]]) -> Eval:
+    returns = [r for r, _ in results]
+    return Eval(
+        episode=episode,
+        n_episodes=len(results),
+        mean_return=float(np.mean(returns)),
+        std_return=float(np.std(returns)),
+        mean_length=float(np.mean([n for _, n in results])),
+        mode=mode,  # type: ignore[arg-type]
+        returns=returns,
+    )
+
+
+def _run(
+    config: AdviseConfig,
+    settings: AdviseSettings,
+    loaded: LoadedTeacher,
+    loaded_tree: LoadedTree | None,
+    env: Any,
+    build: Any,
+    store: ArtifactStore,
+    progress: Callable[[AdviseProgress], None] | None,
+) -> dict[str, Any]:
+    method = METHODS.get(config.method)
+    eval_env = loaded.make_env()
+    agents = tuple(env.possible_agents)
+    n_agents = len(agents)
+    policy = loaded_tree.policy if loaded_tree is not None else None
+    tree_id = loaded_tree.manifest.id if loaded_tree is not None else ""
+    learner = make_learner(env, config.coma, child_seed(config.seed, "student"))
+    teacher: Teacher | None = None
+    if method.uses_teacher:
+        heuristic = make_heuristic(
+            config.heuristic, config.heuristic_config(settings.family), n_agents=n_agents
+        )
+        teacher = Teacher(
+            network=loaded.learner if config.teacher_mode == "network" else None,
+            tree=policy,
+            heuristic=heuristic,
+            budget=settings.budget,
+            explain=method.uses_memory,
+        )
+    student = Student(
+        learner=learner,
+        agents=agents,
+        method=method,
+        n_features=policy.n_features if policy is not None else env.obs_dim,
+        n_actions=env.n_actions,
+        input_mode=policy.input_mode if policy is not None else "obs",
+        config=config.student_config(),
+        tree_id=tree_id,
+    )
+    eval_seeds = [child_seed(config.seed, "eval", k) for k in range(config.eval_episodes)]
+    eval_points = set(settings.eval_points)
+    out = build.dir
+    metadata = {
+        "stage": "advise",
+        "id": build.id,
+        "seed": str(config.seed),
+        "env": loaded.env_id,
+        "method": config.method,
+        "heuristic": config.heuristic,
+        "teacher": loaded.manifest.id,
+        "tree": tree_id,
+    }
+    curve: list[dict[str, Any]] = []
+    training: dict[str, list] = {
+        k: [] for k in ("return", "length", "budget_left", "n_advice", "n_explanations", "n_reuse")
+    }
+    budget_left = teacher.budget if teacher is not None else 0
+    exhausted_at: int | None = None
+    clock = 0
+    recent: list[float] = []
+    since_eval: list[float] = []
+
+    with EventWriter(out / EVENTS_FILE, metadata=metadata) as writer:
+
+        def log(event: Any, at: int) -> None:
+            writer.write(event, clock=at)
+
+        def add_eval(episode: int) -> float:
+            # --- clean greedy evaluation: no teacher, no budget
+            policy_res = _evaluate(student, eval_env, eval_seeds, deployed=False)
+            deployed_res = (
+                _evaluate(student, eval_env, eval_seeds, deployed=True)
+                if method.uses_memory
+                else policy_res  # without an internal model the deployed student is its policy
+            )
+            writer.write(_eval_event(episode, "deployed", deployed_res), clock=clock)
+            writer.write(_eval_event(episode, "policy", policy_res), clock=clock)
+            point: dict[str, Any] = {
+                "episode": episode,
+                "deployed_return": float(np.mean([r for r, _ in deployed_res])),
+                "policy_return": float(np.mean([r for r, _ in policy_res])),
+            }
+            if config.legacy_eval:
+                rng = make_rng(config.seed, "legacy-eval", episode)
+                legacy_res = []
+                for s in eval_seeds:
+                    res = run_eval_episode(
+                        eval_env, student, seed=s, deployed=True, teacher=teacher, rng=rng
+                    )
+                    legacy_res.append((res.episode_return, res.length))
+                writer.write(_eval_event(episode, "legacy", legacy_res), clock=clock)
+                point["legacy_return"] = float(np.mean([r for r, _ in legacy_res]))
+            point.update(
+                training_return=float(np.mean(since_eval)) if since_eval else None,
+                budget_left=budget_left,
+                internal_model_size=dict(zip(agents, student.model_sizes, strict=True)),
+                n_advice=sum(student.n_advice),
+                n_explanations=sum(student.n_explanations),
+                n_reuse=sum(student.n_reuse),
+            )
+            curve.append(point)
+            since_eval.clear()
+            writer.flush()
+            return point["deployed_return"]
+
+        add_eval(0)
+        for j in range(settings.episodes):
+            # --- one advised training episode, then one COMA update on the executed actions
+            learner.begin_training_episode()
+            epsilon = learner.epsilon
+            res = run_training_episode(
+                env,
+                student,
+                teacher,
+                episode_idx=j,
+                seed=child_seed(config.seed, "train-env", j),
+                rng=make_rng(config.seed, "train-act", j),
+                heuristic=config.heuristic,
+                log=log,
+                clock=clock,
+            )
+            assert res.batch is not None
+            stats = learner.update(res.batch)
+            if teacher is not None:
+                budget_left = teacher.budget
+                if budget_left == 0 and exhausted_at is None and settings.budget > 0:
+                    exhausted_at = j + 1
+            student.end_training_episode(j, budget_left)
+            clock += res.length
+            sizes = student.model_sizes
+            writer.write(
+                Episode(
+                    episode=j,
+                    episode_return=res.episode_return,
+                    length=res.length,
+                    epsilon=float(epsilon),
+                    budget_left=budget_left if teacher is not None else None,
+                    internal_model_size=sum(sizes) if method.uses_memory else None,
+                    terminated=res.terminated,
+                    extra={
+                        **{k: float(v) for k, v in sorted(stats.items())},
+                        "n_advice": float(res.n_advice),
+                        "n_explanations": float(res.n_explanations),
+                        "n_reuse": float(res.n_reuse),
+                    },
+                ),
+                clock=clock,
+            )
+            for key, value in (
+                ("return", res.episode_return),
+                ("length", res.length),
+                ("budget_left", budget_left),
+                ("n_advice", res.n_advice),
+                ("n_explanations", res.n_explanations),
+                ("n_reuse", res.n_reuse),
+            ):
+                training[key].append(value)
+            recent = (recent + [res.episode_return])[-100:]
+            since_eval.append(res.episode_return)
+            eval_return = add_eval(j + 1) if (j + 1) in eval_points else None
+            if eval_return is None:
+                writer.flush()
+            if progress is not None:
+                progress(
+                    AdviseProgress(
+                        episode=j + 1,
+                        n_episodes=settings.episodes,
+                        recent_return=float(np.mean(recent)),
+                        budget_left=budget_left,
+                        internal_model_size=sum(sizes),
+                        eval_return=eval_return,
+                    )
+                )
+
+    # --- the rest of the artefact
+    torch.save(learner.policy_state_dict(), out / STUDENT_FILE)
+    student_info = {
+        "learner": "coma",
+        "env": loaded.env_id,
+        "env_overrides": loaded.env_overrides,
+        "coma": asdict(config.coma),
+        "obs_dim": env.obs_dim,
+        "state_dim": env.state_dim,
+        "n_actions": env.n_actions,
+        "agents": list(agents),
+        "feature_names": list(env.feature_names),
+        "action_names": list(env.action_names),
+        "teacher": loaded.manifest.id,
+        "tree": tree_id or None,
+        "method": config.method,
+        "heuristic": config.heuristic,
+    }
+    (out / STUDENT_INFO_FILE).write_text(json.dumps(student_info, indent=1, sort_keys=True))
+    # the teacher's description, copied verbatim (so `eaa logs show RUN` names the actions)
+    (out / INFO_FILE).write_bytes(store.file(loaded.manifest, INFO_FILE).read_bytes())
+    models_doc = {
+        "schema": "eaa.internal_models.v1",
+        "tree": tree_id or None,
+        "input_mode": student.input_mode,
+        "feature_names": list(policy.feature_names) if policy is not None else [],
+        "action_names": list(env.action_names),
+        "agents": list(agents),
+        "models": [m.to_dict() for m in student.models] if student.models is not None else [],
+    }
+    (out / MODEL_FILE).write_text(json.dumps(models_doc, indent=1, sort_keys=True))
+    (out / CURVES_FILE).write_text(
+        json.dumps(
+            {
+                "eval_every": settings.eval_every,
+                "eval_episodes": config.eval_episodes,
+                "points": curve,
+                "training": training,
+                "budget_exhaustion_episode": exhausted_at,
+            },
+            indent=1,
+            sort_keys=True,
+        )
+    )
+    return _metrics(curve, settings, student, agents, exhausted_at, budget_left, clock, method)
+
+
+def area_under_curve(episodes: list[int], returns: list[float]) -> float:
+    """Trapezoid area under a curve divided by its episode span (= its mean height)."""
+    x = np.asarray(episodes, dtype=np.float64)
+    y = np.asarray(returns, dtype=np.float64)
+    if x.size < 2 or x[-1] == x[0]:
+        return float(y.mean()) if y.size else float("nan")
+    return float(np.sum((y[1:] + y[:-1]) * np.diff(x)) / 2.0 / (x[-1] - x[0]))
+
+
+def _metrics(curve, settings, student, agents, exhausted_at, budget_left, env_steps, method):
+    episodes = [p["episode"] for p in curve]
+    metrics: dict[str, Any] = {
+        "episodes": settings.episodes,
+        "budget": settings.budget if method.uses_teacher else 0,
+        "budget_left": budget_left if method.uses_teacher else 0,
+        "budget_exhaustion_episode": exhausted_at,
+        "auc_deployed": area_under_curve(episodes, [p["deployed_return"] for p in curve]),
+        "auc_policy": area_under_curve(episodes, [p["policy_return"] for p in curve]),
+        "final_deployed_return": curve[-1]["deployed_return"],
+        "final_policy_return": curve[-1]["policy_return"],
+        "n_advice": sum(student.n_advice),
+        "n_explanations": sum(student.n_explanations),
+        "n_reuse": sum(student.n_reuse),
+        "reuse_rate": sum(student.n_reuse) / max(1, env_steps * len(agents)),
+        "env_steps": env_steps,
+    }
+    for agent, size in zip(agents, student.model_sizes, strict=True):
+        metrics[f"internal_model_size_{agent}"] = size
+    return metrics

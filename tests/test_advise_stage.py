@@ -1,0 +1,195 @@
+"""The advise stage: run artefact contents, event log = counters, budget, determinism, errors."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import pytest
+
+from eaa_cli.errors import ConfigError, UnknownNameError
+from eaa_cli.events import read_events, summarize
+from eaa_cli.stages.advise import AdviseConfig, _check_inputs, advise, area_under_curve
+from eaa_cli.stages.distill import DistillConfig, distill, load_tree
+from eaa_cli.stages.teachers import load_teacher
+from eaa_cli.stages.train_teacher import TrainTeacherConfig, train_teacher
+from eaa_cli.store import ArtifactStore
+
+SMALL = {"episodes": 60, "eval_every": 20, "eval_episodes": 3}
+
+
+@pytest.fixture(scope="module")
+def store(tmp_path_factory: pytest.TempPathFactory) -> ArtifactStore:
+    """A tmp store with a tiny teacher (1000 episodes) and its tree (2 VIPER iterations)."""
+    st = ArtifactStore(tmp_path_factory.mktemp("store"))
+    teacher = train_teacher(TrainTeacherConfig(episodes=1000, eval_every=1000, eval_episodes=5), st)
+    st.set_name("tiny-teacher", teacher.id)
+    distill(
+        DistillConfig(
+            iterations=2,
+            samples=1000,
+            teacher_episodes=20,
+            rollouts=10,
+            heldout_episodes=10,
+            eval_episodes=10,
+        ),
+        teacher.id,
+        st,
+        name="tiny-tree",
+    )
+    return st
+
+
+def _run(store: ArtifactStore, **kw):
+    return advise(AdviseConfig(**{**SMALL, **kw}), "tiny-teacher", "tiny-tree", store)
+
+
+def _curves(store: ArtifactStore, manifest) -> dict:
+    return json.loads(store.file(manifest, "curves.json").read_text())
+
+
+def test_run_artefact_and_event_log_match_the_counters(store: ArtifactStore) -> None:
+    m = _run(store, heuristic="early", budget=150)
+    assert m.kind == "run" and m.inputs == [
+        store.resolve("tiny-teacher").id,
+        store.resolve("tiny-tree").id,
+    ]
+    assert {"curves.json", "events.mcap", "internal_model.json", "student.pt"} <= set(m.outputs)
+    s = summarize(store.file(m, "events.mcap"))
+    assert s["complete"] and s["n_episodes"] == 60
+    assert s["counts"]["/advice"] == m.metrics["n_advice"] == 150 - m.metrics["budget_left"]
+    assert s["counts"]["/explanation"] == m.metrics["n_explanations"] == s["explanations_stored"]
+    assert s["explanations_attached"] == m.metrics["n_explanations"]
+    assert s["counts"]["/reuse"] == m.metrics["n_reuse"]
+    assert s["counts"]["/eval"] == 2 * 4  # deployed + policy at episodes 0, 20, 40, 60
+    curves = _curves(store, m)
+    assert [p["episode"] for p in curves["points"]] == [0, 20, 40, 60]
+    training = curves["training"]
+    assert sum(training["n_advice"]) == m.metrics["n_advice"]
+    assert sum(training["n_reuse"]) == m.metrics["n_reuse"]
+    assert curves["points"][-1]["n_advice"] == m.metrics["n_advice"]
+    # the internal model JSON holds what the metrics report
+    models = json.loads(store.file(m, "internal_model.json").read_text())
+    for doc in models["models"]:
+        assert doc["n_nodes"] == m.metrics[f"internal_model_size_{doc['agent']}"]
+    received = sum(d["n_received"] for d in models["models"])
+    assert received == m.metrics["n_explanations"]
+
+
+def test_budget_reaches_exactly_zero_and_the_exhaustion_episode_is_recorded(
+    store: ArtifactStore,
+) -> None:
+    m = _run(store, heuristic="early", method="aa", budget=40)
+    curves = _curves(store, m)
+    left = curves["training"]["budget_left"]
+    assert min(left) == 0 and m.metrics["budget_left"] == 0 and m.metrics["n_advice"] == 40
+    first_zero = left.index(0) + 1
+    assert curves["budget_exhaustion_episode"] == m.metrics["budget_exhaustion_episode"]
+    assert m.metrics["budget_exhaustion_episode"] == first_zero
+    # early + AA: every (agent, step) is advised until the budget is gone
+    lengths = curves["training"]["length"]
+    assert (
+        sum(2 * n for n in lengths[: first_zero - 1])
+        < 40
+        <= sum(2 * n for n in lengths[:first_zero])
+    )
+    # evaluation spends nothing: the budget at each point is the training budget at that episode
+    for p in curves["points"][1:]:
+        assert p["budget_left"] == left[p["episode"] - 1]
+    # AA: no internal model, so the deployed student is its policy
+    assert all(p["deployed_return"] == p["policy_return"] for p in curves["points"])
+    assert m.metrics["n_explanations"] == m.metrics["n_reuse"] == 0
+
+
+def test_legacy_eval_adds_a_curve_and_spends_no_budget(store: ArtifactStore) -> None:
+    m = _run(store, heuristic="alternative", budget=30, legacy_eval=True)
+    curves = _curves(store, m)
+    assert all("legacy_return" in p for p in curves["points"])
+    s = summarize(store.file(m, "events.mcap"))
+    assert set(s["eval"]) == {"deployed", "legacy", "policy"}
+    assert s["counts"]["/advice"] == 30 - m.metrics["budget_left"]
+
+
+def test_same_seed_gives_byte_identical_events_and_curves(store: ArtifactStore) -> None:
+    a = _run(store, heuristic="mistake", seed=3)
+    events_a = store.file(a, "events.mcap").read_bytes()
+    curves_a = store.file(a, "curves.json").read_bytes()
+    b = advise(
+        AdviseConfig(**SMALL, heuristic="mistake", seed=3),
+        "tiny-teacher",
+        "tiny-tree",
+        store,
+        force=True,
+    )
+    assert b.id == a.id
+    assert store.file(b, "events.mcap").read_bytes() == events_a
+    assert store.file(b, "curves.json").read_bytes() == curves_a
+    other = _run(store, heuristic="mistake", seed=4)
+    assert store.file(other, "events.mcap").read_bytes() != events_a
+
+
+def test_events_carry_feature_names_and_the_tree_id(store: ArtifactStore) -> None:
+    m = _run(store, heuristic="early", budget=20)
+    tree_id = store.resolve("tiny-tree").id
+    explanations = [
+        e for _, e in read_events(store.file(m, "events.mcap"), topics=["/explanation"])
+    ]
+    assert explanations and all(e["tree_id"] == tree_id for e in explanations)
+    names = set(load_tree(store, "tiny-tree").policy.feature_names)
+    assert all(c["feature_name"] in names for e in explanations for c in e["conditions"])
+
+
+def test_bad_input_is_one_line_errors(store: ArtifactStore) -> None:
+    with pytest.raises(UnknownNameError, match="Did you mean 'mistake'"):
+        AdviseConfig(heuristic="mistak")
+    with pytest.raises(UnknownNameError, match="method"):
+        AdviseConfig(method="eea")
+    with pytest.raises(ConfigError, match="'budget' must be an int >= 0; got -5."):
+        AdviseConfig(budget=-5)
+    teacher, tree = load_teacher(store, "tiny-teacher"), load_tree(store, "tiny-tree")
+    other_env = dataclasses.replace(tree, env_id="usar-14room")
+    with pytest.raises(ConfigError, match="distilled on env usar-14room"):
+        _check_inputs(AdviseConfig(), teacher, other_env)
+    foreign = dataclasses.replace(tree, teacher_id="0123456789ab")
+    with pytest.raises(ConfigError, match="--allow-foreign-tree"):
+        _check_inputs(AdviseConfig(), teacher, foreign)
+    _check_inputs(AdviseConfig(allow_foreign_tree=True), teacher, foreign)  # accepted
+    with pytest.raises(ConfigError, match="needs a tree") as missing:
+        advise(AdviseConfig(**SMALL), "tiny-teacher", None, store)
+    assert "\n" not in str(missing.value)
+
+
+def test_area_under_curve_is_the_mean_height() -> None:
+    assert area_under_curve([0, 10, 20], [0.0, 10.0, 10.0]) == pytest.approx(7.5)
+    assert area_under_curve([0], [3.0]) == 3.0
+
+
+# --- CLI ----------------------------------------------------------------------------------------
+
+
+def _cli(store: ArtifactStore, *args: str):
+    from typer.testing import CliRunner
+
+    from eaa_cli.cli import app
+
+    return CliRunner().invoke(app, ["--store", str(store.root), *args])
+
+
+def test_cli_advise_and_trees_show_internal(store: ArtifactStore) -> None:
+    args = ["advise", "--teacher", "tiny-teacher", "--tree", "tiny-tree", "--heuristic", "early"]
+    small = ["--episodes", "20", "--eval-every", "10", "--eval-episodes", "2", "--budget", "30"]
+    result = _cli(store, *args, *small, "--name", "cli-run", "--json")
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.stdout)
+    assert doc["kind"] == "run" and doc["names"] == ["cli-run"]
+    assert doc["metrics"]["n_advice"] == 30 - doc["metrics"]["budget_left"]
+    shown = _cli(store, "trees", "show", "cli-run", "--internal", "--agent", "medic")
+    assert shown.exit_code == 0, shown.output
+    size = doc["metrics"]["internal_model_size_medic"]
+    assert shown.stdout.startswith(f"medic (internal model of run {doc['id']}")
+    assert f"{size} nodes" in shown.stdout
+    bad = _cli(store, *args, *small[:-2], "--budget", "-3")
+    assert bad.exit_code == 1
+    assert bad.output.strip() == "error: 'budget' must be an int >= 0; got -3."
+    unknown = _cli(store, "trees", "show", "cli-run", "--internal", "--agent", "medik")
+    assert unknown.exit_code == 1 and "Did you mean 'medic'" in unknown.output
