@@ -49,6 +49,8 @@ envs_app = typer.Typer(no_args_is_help=True, help="The registered environments."
 app.add_typer(artifacts_app, name="artifacts")
 app.add_typer(logs_app, name="logs")
 app.add_typer(envs_app, name="envs")
+plot_app = typer.Typer(no_args_is_help=True, help="Draw figures from stored runs.")
+app.add_typer(plot_app, name="plot")
 trees_app = typer.Typer(no_args_is_help=True, help="Inspect distilled decision trees.")
 app.add_typer(trees_app, name="trees")
 
@@ -92,6 +94,20 @@ def _store(ctx: typer.Context):
 
 def _print_json(obj: Any) -> None:
     sys.stdout.write(json.dumps(obj, indent=2, sort_keys=True, default=str) + "\n")
+
+
+def _stage_progress(title: str, fields: str, as_json: bool) -> Progress:
+    """The transient progress bar of a long stage (hidden off a terminal and with --json)."""
+    return Progress(
+        TextColumn(title),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn(fields),
+        TimeElapsedColumn(),
+        console=err_console,
+        transient=True,
+        disable=as_json or not err_console.is_terminal,
+    )
 
 
 def _manifest_dict(manifest) -> dict[str, Any]:
@@ -218,20 +234,10 @@ def train_teacher_cmd(
         env=env, episodes=episodes, seed=seed, eval_every=eval_every, eval_episodes=eval_episodes
     )
     store = _store(ctx)
-    columns = [
-        TextColumn("[bold]train-teacher[/bold] {task.fields[env]}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn(
-            "ε {task.fields[eps]:.3f}  recent {task.fields[recent]:.2f}  eval {task.fields[ev]}"
-        ),
-        TimeElapsedColumn(),
-    ]
-    with Progress(
-        *columns,
-        console=err_console,
-        transient=True,
-        disable=as_json or not err_console.is_terminal,
+    with _stage_progress(
+        "[bold]train-teacher[/bold] {task.fields[env]}",
+        "ε {task.fields[eps]:.3f}  recent {task.fields[recent]:.2f}  eval {task.fields[ev]}",
+        as_json,
     ) as bar:
         task = bar.add_task("train", total=episodes, env=env, eps=0.5, recent=0.0, ev="-")
 
@@ -429,20 +435,10 @@ def distill_cmd(
         seed=seed,
     )
     store = _store(ctx)
-    columns = [
-        TextColumn("[bold]distill[/bold] {task.fields[teacher]}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn(
-            "rows {task.fields[rows]}  fidelity {task.fields[fid]}  return {task.fields[ret]}"
-        ),
-        TimeElapsedColumn(),
-    ]
-    with Progress(
-        *columns,
-        console=err_console,
-        transient=True,
-        disable=as_json or not err_console.is_terminal,
+    with _stage_progress(
+        "[bold]distill[/bold] {task.fields[teacher]}",
+        "rows {task.fields[rows]}  fidelity {task.fields[fid]}  return {task.fields[ret]}",
+        as_json,
     ) as bar:
         task = bar.add_task("distill", total=iterations, teacher=teacher, rows=0, fid="-", ret="-")
 
@@ -610,21 +606,13 @@ def advise_cmd(
         seed=seed,
     )
     store = _store(ctx)
-    columns = [
-        TextColumn(f"[bold]advise[/bold] {method.value}-{heuristic.value}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn(
+    with _stage_progress(
+        f"[bold]advise[/bold] {method.value}-{heuristic.value}",
+        (
             "return {task.fields[ret]:.2f}  budget {task.fields[budget]}  "
             "model {task.fields[size]}  eval {task.fields[ev]}"
         ),
-        TimeElapsedColumn(),
-    ]
-    with Progress(
-        *columns,
-        console=err_console,
-        transient=True,
-        disable=as_json or not err_console.is_terminal,
+        as_json,
     ) as bar:
         task = bar.add_task("advise", total=episodes, ret=0.0, budget="-", size=0, ev="-")
 
@@ -1032,6 +1020,36 @@ def logs_show(
     for topic, event in events:
         line = format_event(topic, event, action_names=action_names)
         console.print(f"{topic:13s} {line}", markup=False, highlight=False, soft_wrap=True)
+
+
+# --- plot ---------------------------------------------------------------------------------------
+class CurveChoice(str, Enum):
+    deployed = "deployed"
+    policy = "policy"
+
+
+@plot_app.command("curves")
+@_user_errors
+def plot_curves_cmd(
+    ctx: typer.Context,
+    runs: Annotated[list[str], typer.Argument(help="Run ids or names.")],
+    out: Annotated[Path, typer.Option("--out", help="PNG to write (a CSV goes beside it).")] = Path(
+        "curves.png"
+    ),
+    curve: Annotated[
+        CurveChoice, typer.Option("--curve", help="deployed student, or its policy alone.")
+    ] = CurveChoice.deployed,
+    title: Annotated[str | None, typer.Option("--title", help="Figure title.")] = None,
+) -> None:
+    """Plot the learning curves of runs (clean greedy evaluations) into a PNG.
+
+    Examples: eaa plot curves run4-eaa-mistake-s0 run4-aa-mistake-s0 --out mistake.png ;
+    eaa plot curves demo-advise --curve policy --out policy.png
+    """
+    from eaa_cli.stages.plot import plot_curves
+
+    for path in plot_curves(_store(ctx), runs, out, curve=curve.value, title=title):
+        console.print(f"wrote {path}", highlight=False)
 
 
 def main() -> None:

@@ -868,7 +868,11 @@ def summarize(path: str | Path) -> dict[str, Any]:
         ``advice_per_agent``, ``advice_per_heuristic``, ``explanations_attached`` (advice with a
         path), ``no_explanation_reasons`` (reason -> advice count), ``n_explanations``,
         ``explanations_stored``, ``reuse_per_agent``, ``rejects_per_reason``,
-        ``last_budget_left`` (from the last /advice or /episode event carrying one; None if none).
+        ``last_budget_left`` (from the last /advice or /episode event carrying one; None if none),
+        ``budget_exhaustion_episode`` (training episodes done when an /episode event first reports
+        budget 0 after advice was given; None if it never ran out), ``reuse_rate`` (/reuse events
+        per training agent-step; None without /episode lengths; agents from the "agents" metadata
+        entry, else those seen in the log).
     """
     log = open_log(path)
     counts: Counter[str] = Counter({topic: 0 for topic in EVENT_TYPES})
@@ -882,13 +886,20 @@ def summarize(path: str | Path) -> dict[str, Any]:
     reuse_per_agent: Counter[str] = Counter()
     rejects_per_reason: Counter[str] = Counter()
     last_budget_left: int | None = None
+    exhausted_at: int | None = None
+    agent_steps = 0
+    agents_seen: set[str] = set()
     for topic, ev in log.iter():
         counts[topic] += 1
+        agents_seen.update([ev["agent"]] if "agent" in ev else [])
         if topic == Episode.TOPIC:
             n_episodes += 1
+            agent_steps += ev["length"]
             if ev["episode_return"] is not None:
                 returns.append(ev["episode_return"])
             if ev["budget_left"] is not None:
+                if ev["budget_left"] == 0 and exhausted_at is None and counts[Advice.TOPIC]:
+                    exhausted_at = ev["episode"] + 1
                 last_budget_left = ev["budget_left"]
         elif topic == Eval.TOPIC:
             eval_points.setdefault(ev["mode"], {})[ev["episode"]] = ev["mean_return"]
@@ -929,7 +940,16 @@ def summarize(path: str | Path) -> dict[str, Any]:
         "reuse_per_agent": _sorted(reuse_per_agent),
         "rejects_per_reason": _sorted(rejects_per_reason),
         "last_budget_left": last_budget_left,
+        "budget_exhaustion_episode": exhausted_at,
+        "reuse_rate": _reuse_rate(counts[Reuse.TOPIC], agent_steps, log.metadata, agents_seen),
     }
+
+
+def _reuse_rate(
+    n_reuse: int, steps: int, metadata: Mapping[str, str], seen: set[str]
+) -> float | None:
+    n_agents = len(metadata["agents"].split(",")) if metadata.get("agents") else len(seen)
+    return n_reuse / (steps * n_agents) if steps and n_agents else None
 
 
 ActionNames = Sequence[str] | Mapping[str, Sequence[str]]

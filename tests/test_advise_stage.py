@@ -193,3 +193,57 @@ def test_cli_advise_and_trees_show_internal(store: ArtifactStore) -> None:
     assert bad.output.strip() == "error: 'budget' must be an int >= 0; got -3."
     unknown = _cli(store, "trees", "show", "cli-run", "--internal", "--agent", "medik")
     assert unknown.exit_code == 1 and "Did you mean 'medic'" in unknown.output
+
+
+def test_logs_summary_reports_exhaustion_and_reuse_rate(store: ArtifactStore) -> None:
+    aa = _run(store, heuristic="early", budget=40, method="aa")
+    s = summarize(store.file(aa, "events.mcap"))
+    assert s["budget_exhaustion_episode"] == aa.metrics["budget_exhaustion_episode"] is not None
+    assert s["reuse_rate"] == 0.0
+    eaa = _run(store, heuristic="early", budget=150)
+    s = summarize(store.file(eaa, "events.mcap"))
+    assert s["reuse_rate"] == pytest.approx(eaa.metrics["reuse_rate"]) and s["reuse_rate"] > 0
+
+
+def test_evaluate_run_acts_as_the_deployed_student(store: ArtifactStore) -> None:
+    from eaa_cli.stages.evaluate import evaluate_artifact
+
+    m = _run(store, heuristic="early", budget=150)
+    points = _curves(store, m)["points"]
+    report = evaluate_artifact(store, m.id, n_episodes=5, seed=0)
+    assert report.kind == "run" and report.env == "usar-4room" and len(report.returns) == 5
+    again = evaluate_artifact(store, m.id, n_episodes=5, seed=0)
+    assert again.returns == report.returns
+    assert points[-1]["deployed_return"] >= 0.0
+
+
+def test_plot_curves_writes_png_and_the_plotted_numbers(store: ArtifactStore, tmp_path) -> None:
+    from typer.testing import CliRunner
+
+    from eaa_cli.cli import app
+
+    eaa = _run(store, heuristic="early", budget=150)
+    aa = _run(store, heuristic="early", budget=150, method="aa")
+    out = tmp_path / "fig" / "curves.png"
+    result = CliRunner().invoke(
+        app, ["--store", str(store.root), "plot", "curves", eaa.id, aa.id, "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rows = out.with_suffix(".csv").read_text().splitlines()
+    assert rows[0] == "run_id,label,episode,deployed_return"
+    expected = [
+        f"{m.id},{label},{p['episode']},{p['deployed_return']}"
+        for m, label in ((eaa, "EAA-early (seed 0)"), (aa, "AA-early (seed 0)"))
+        for p in _curves(store, m)["points"]
+    ]
+    assert rows[1:] == expected
+    bad = CliRunner().invoke(
+        app,
+        ["--store", str(store.root), "plot", "curves", eaa.id, "--out", str(tmp_path / "x.jpg")],
+    )
+    assert (
+        bad.exit_code == 1
+        and bad.stderr.strip()
+        == "error: 'out' must be a .png path; got " + repr(str(tmp_path / "x.jpg")) + "."
+    )

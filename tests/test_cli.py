@@ -97,6 +97,14 @@ def test_logs_summary_and_show(trained) -> None:
     assert len(shown.stdout.strip().splitlines()) == 4
     one = json.loads(invoke(store, "logs", "show", "tiny", "--episode", "3", "--json").stdout)
     assert [(e["topic"], e["episode"]) for e in one] == [("/episode", 3)]
+    assert one[0]["episode_return"] == summary_returns(store)[3]
+
+
+def summary_returns(store: Path) -> list[float]:
+    from eaa_cli.events import read_events
+
+    path = ArtifactStore(store).file(ArtifactStore(store).resolve("tiny"), "events.mcap")
+    return [e["episode_return"] for _, e in read_events(path, topics="/episode")]
 
 
 def test_envs_list_json() -> None:

@@ -557,7 +557,23 @@ def test_summarize_hand_built_log(tmp_path):
         "reuse_per_agent": {"engineer": 1, "medic": 2},
         "rejects_per_reason": {"feature_not_applicable": 2, "rubble": 1},
         "last_budget_left": 5,
+        "budget_exhaustion_episode": None,  # 8, 7, null, 5: never 0
+        "reuse_rate": 3 / (4 * 3 * 2),  # 3 reuses over 4 episodes x 3 steps x 2 agents seen
     }
+
+
+def test_summarize_budget_exhaustion_and_reuse_rate(tmp_path):
+    events = [
+        (1, ONE_OF_EACH[0][1]),  # an /advice event
+        (3, _episode(0, 1.0, 2)),
+        (6, _episode(1, 1.0, 0)),  # ran out during episode index 1: 2 episodes done
+        (9, _episode(2, 1.0, 0)),
+    ]
+    s = summarize(write_log(tmp_path / "e.mcap", events, metadata={"agents": "medic,engineer"}))
+    assert s["budget_exhaustion_episode"] == 2
+    assert s["reuse_rate"] == 0.0
+    no_advice = [(3, _episode(0, 1.0, 0))]  # budget 0 from the start is not "exhausted"
+    assert summarize(write_log(tmp_path / "f.mcap", no_advice))["budget_exhaustion_episode"] is None
 
 
 def test_summarize_empty_log(tmp_path):

@@ -49,7 +49,7 @@ def test_event_log_matches_history(uninterrupted) -> None:
     assert log.complete
     assert log.counts == {"/episode": 40, "/eval": 5}
     episodes = [e for t, e in log.iter(topics="/episode")]
-    assert [e["episode"] for e in episodes] == list(range(1, 41))
+    assert [e["episode"] for e in episodes] == list(range(40))
     assert sum(e["length"] for e in episodes) == manifest.metrics["env_steps"]
     assert episodes[0]["epsilon"] == pytest.approx(0.5 - 0.00064)
 

@@ -56,8 +56,15 @@ from eaa_cli.events import Episode, Eval, EventWriter
 from eaa_cli.learners.coma import ComaConfig
 from eaa_cli.seeding import child_seed, make_rng
 from eaa_cli.stages.distill import LoadedTree, load_tree
-from eaa_cli.stages.teachers import INFO_FILE, LoadedTeacher, load_teacher, make_learner
+from eaa_cli.stages.teachers import (
+    INFO_FILE,
+    LoadedTeacher,
+    learner_from_info,
+    load_teacher,
+    make_learner,
+)
 from eaa_cli.store import ArtifactStore, Manifest
+from eaa_cli.trees.memory import InternalModel
 
 __all__ = [
     "AdviseConfig",
@@ -65,6 +72,8 @@ __all__ = [
     "AdviseProgress",
     "advise",
     "area_under_curve",
+    "LoadedRun",
+    "load_run",
     "DEFAULT_EPISODES",
     "CURVES_FILE",
     "MODEL_FILE",
@@ -383,6 +392,7 @@ def _run(
         "id": build.id,
         "seed": str(config.seed),
         "env": loaded.env_id,
+        "agents": ",".join(agents),
         "method": config.method,
         "heuristic": config.heuristic,
         "teacher": loaded.manifest.id,
@@ -586,3 +596,39 @@ def _metrics(curve, settings, student, agents, exhausted_at, budget_left, env_st
     for agent, size in zip(agents, student.model_sizes, strict=True):
         metrics[f"internal_model_size_{agent}"] = size
     return metrics
+
+
+@dataclass(frozen=True)
+class LoadedRun:
+    """A run's final student read back from the store (weights and internal models)."""
+
+    student: Student
+    env_id: str
+    env_overrides: dict[str, Any]
+    manifest: Manifest
+
+
+def load_run(store: ArtifactStore, ref: str) -> LoadedRun:
+    """Resolve ``ref`` to a run artefact, verify its payloads and rebuild its final student."""
+    manifest = store.resolve(ref, kind="run")
+    info = json.loads(store.file(manifest, STUDENT_INFO_FILE).read_text())
+    policy = torch.load(store.file(manifest, STUDENT_FILE), weights_only=True, map_location="cpu")
+    doc = json.loads(store.file(manifest, MODEL_FILE).read_text())
+    method = METHODS.get(info["method"])
+    student = Student(
+        learner=learner_from_info(info, policy),
+        agents=tuple(info["agents"]),
+        method=method,
+        n_features=len(doc["feature_names"]) or info["obs_dim"],
+        n_actions=info["n_actions"],
+        input_mode=doc["input_mode"],
+        tree_id=doc["tree"] or "",
+    )
+    if method.uses_memory:
+        student.models = [InternalModel.from_dict(m) for m in doc["models"]]
+    return LoadedRun(
+        student=student,
+        env_id=info["env"],
+        env_overrides=dict(info.get("env_overrides", {})),
+        manifest=manifest,
+    )

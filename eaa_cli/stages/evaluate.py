@@ -1,6 +1,7 @@
 """Stage ``evaluate``: run a stored policy greedily on an env and report its returns.
 
-Reads: a ``teacher`` artefact (later issues add ``tree`` and ``run`` students). Writes nothing: an
+Reads: a ``teacher``, ``tree`` or ``run`` artefact (a run's final student acts as deployed: its
+internal model where it decides, else its own policy). Writes nothing: an
 evaluation is cheap and is printed, not stored. Evaluation is clean: no exploration, no teacher, the
 greedy action among the available ones.
 """
@@ -95,7 +96,30 @@ def _evaluate_tree(store: ArtifactStore, ref: str, env_id: str | None, n_episode
     return tree.manifest, env_id, returns
 
 
-EVALUATORS: dict[str, Callable] = {"teacher": _evaluate_teacher, "tree": _evaluate_tree}
+def _evaluate_run(store: ArtifactStore, ref: str, env_id: str | None, n_episodes: int, seed: int):
+    """A run's final student as deployed: its internal model where it decides, else its policy."""
+    from eaa_cli.advising.student import run_eval_episode
+    from eaa_cli.stages.advise import load_run
+
+    run = load_run(store, ref)
+    env_id = env_id or run.env_id
+    env = make(env_id, **(run.env_overrides if env_id == run.env_id else {}))
+    learner = run.student.learner
+    check_compatible(run.manifest, run.env_id, (learner.obs_dim, learner.n_actions), env, env_id)
+    returns = [
+        run_eval_episode(
+            env, run.student, seed=child_seed(seed, "coma-eval", k), deployed=True
+        ).episode_return
+        for k in range(n_episodes)
+    ]
+    return run.manifest, env_id, returns
+
+
+EVALUATORS: dict[str, Callable] = {
+    "teacher": _evaluate_teacher,
+    "tree": _evaluate_tree,
+    "run": _evaluate_run,
+}
 
 
 def evaluate_artifact(

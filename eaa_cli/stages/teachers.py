@@ -19,7 +19,13 @@ from eaa_cli.envs import make
 from eaa_cli.learners.coma import ComaConfig, ComaLearner
 from eaa_cli.store import ArtifactStore, Manifest
 
-__all__ = ["LoadedTeacher", "write_teacher_files", "load_teacher", "make_learner"]
+__all__ = [
+    "LoadedTeacher",
+    "write_teacher_files",
+    "load_teacher",
+    "learner_from_info",
+    "make_learner",
+]
 
 POLICY_FILE = "policy.pt"
 INFO_FILE = "teacher.json"
@@ -77,11 +83,8 @@ def write_teacher_files(
     (out_dir / INFO_FILE).write_text(json.dumps(info, indent=1, sort_keys=True))
 
 
-def load_teacher(store: ArtifactStore, ref: str) -> LoadedTeacher:
-    """Resolve ``ref`` to a teacher artefact, verify its payloads and load its learner."""
-    manifest = store.resolve(ref, kind="teacher")
-    info = json.loads(store.file(manifest, INFO_FILE).read_text())
-    policy = torch.load(store.file(manifest, POLICY_FILE), weights_only=True, map_location="cpu")
+def learner_from_info(info: dict[str, Any], policy: dict[str, Any]) -> ComaLearner:
+    """A COMA learner rebuilt from a ``teacher.json``-style description and its ``policy.pt``."""
     learner = ComaLearner(
         ComaConfig(**info["coma"]),
         obs_dim=info["obs_dim"],
@@ -91,8 +94,16 @@ def load_teacher(store: ArtifactStore, ref: str) -> LoadedTeacher:
         seed=0,
     )
     learner.load_policy_state_dict(policy)
+    return learner
+
+
+def load_teacher(store: ArtifactStore, ref: str) -> LoadedTeacher:
+    """Resolve ``ref`` to a teacher artefact, verify its payloads and load its learner."""
+    manifest = store.resolve(ref, kind="teacher")
+    info = json.loads(store.file(manifest, INFO_FILE).read_text())
+    policy = torch.load(store.file(manifest, POLICY_FILE), weights_only=True, map_location="cpu")
     return LoadedTeacher(
-        learner=learner,
+        learner=learner_from_info(info, policy),
         env_id=info["env"],
         env_overrides=dict(info.get("env_overrides", {})),
         manifest=manifest,

@@ -236,11 +236,10 @@ def _train(
         stats = learner.update(batch)
         length = int(batch.actions.shape[0])
         clock += length
-        episode += 1
         history.append(
             {
                 "type": "episode",
-                "episode": episode,
+                "episode": episode,  # 0-based index, as in every /episode event
                 "return": float(ep_return),
                 "length": length,
                 "epsilon": float(epsilon),
@@ -249,6 +248,7 @@ def _train(
                 "clock": clock,
             }
         )
+        episode += 1
         recent = (recent + [float(ep_return)])[-100:]
         eval_return = None
         if episode in eval_points:
