@@ -8,6 +8,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.eaa-installed
 DEMO_EPISODES ?= 16000
 DEMO_SEED ?= 2
+DEMO_ADVISE_EPISODES ?= 500
 
 .PHONY: install test test-all lint format bench demo help
 
@@ -46,3 +47,10 @@ demo: $(STAMP)
 	$(BIN)/eaa evaluate demo-teacher --env usar-4room --episodes 300
 	$(BIN)/eaa distill --teacher demo-teacher --seed 0 --name demo-tree
 	$(BIN)/eaa trees show demo-tree --agent medic
+	$(BIN)/eaa advise --teacher demo-teacher --tree demo-tree --heuristic mistake --method eaa \
+		--episodes $(DEMO_ADVISE_EPISODES) --budget 2000 --seed 0 --name demo-advise
+	$(BIN)/eaa advise --teacher demo-teacher --tree demo-tree --heuristic mistake --method aa \
+		--episodes $(DEMO_ADVISE_EPISODES) --budget 2000 --seed 0 --name demo-advise-aa
+	$(BIN)/eaa logs summary demo-advise
+	$(BIN)/eaa plot curves demo-advise demo-advise-aa --out demo-curves.png \
+		--title "usar-4room, mistake correcting: EAA vs AA (budget 2000)"
