@@ -33,7 +33,13 @@ import numpy as np
 from eaa_cli.advising.teacher import Teacher
 from eaa_cli.errors import ConfigError
 from eaa_cli.events import Advice, Condition, Explanation, Reuse
-from eaa_cli.learners.coma import ComaLearner, EpisodeBatch, greedy_actions, sample_actions
+from eaa_cli.learners.coma import (
+    ComaLearner,
+    EpisodeBatch,
+    EpisodeRecorder,
+    greedy_actions,
+    sample_actions,
+)
 from eaa_cli.registry import Registry
 from eaa_cli.trees.memory import UNDECIDED, InternalModel
 from eaa_cli.trees.paths import Explanation as DecisionPath
@@ -224,27 +230,23 @@ def run_training_episode(
     """
     learner = student.learner
     limit = int(env.config.episode_limit)
-    n, n_actions = learner.n_agents, learner.n_actions
+    n = learner.n_agents
     agents = student.agents
     models = student.models
     cfg = student.config
-    b_obs = np.zeros((limit + 1, n, learner.obs_dim), dtype=np.float32)
-    b_states = np.zeros((limit + 1, learner.state_dim), dtype=np.float32)
-    b_masks = np.zeros((limit + 1, n, n_actions), dtype=np.int8)
-    b_actions = np.zeros((limit, n), dtype=np.int64)
-    b_rewards = np.zeros(limit, dtype=np.float32)
+    rec = EpisodeRecorder(learner, limit)
     epsilon = learner.epsilon
     reuse_p = student.reuse_probability(episode_idx)
     needs_x = models is not None or (teacher is not None and teacher.tree is not None)
     counts = [0, 0, 0]  # advice, explanations, reuse
 
     obs, masks = env.reset_arrays(seed)
-    b_obs[0], b_masks[0], b_states[0] = obs, masks, env.state()
+    rec.start(obs, masks, env.state())
     learner.start_episode()
     if teacher is not None:
         teacher.start_episode()
     prev = np.full(n, -1, dtype=np.int64)
-    episode_return, terminated, t = 0.0, False, 0
+    terminated, t = False, 0
     while t < limit:
         logits = learner.step_logits(obs)
         proposal = sample_actions(logits, masks, epsilon, rng)
@@ -346,25 +348,14 @@ def run_training_episode(
         if teacher is not None:
             teacher.record(executed)
         obs, masks, reward, terminated, truncated, _ = env.step_arrays(executed)
-        b_actions[t], b_rewards[t] = executed, reward
+        rec.step(executed, reward, obs, masks, env.state())
         prev = executed
         t += 1
-        b_obs[t], b_masks[t], b_states[t] = obs, masks, env.state()
-        episode_return += reward
         if terminated or truncated:
             break
-    batch = EpisodeBatch(
-        obs=b_obs[: t + 1],
-        states=b_states[: t + 1],
-        actions=b_actions[:t],
-        masks=b_masks[: t + 1],
-        rewards=b_rewards[:t],
-        terminated=bool(terminated),
-        epsilon=float(epsilon),
-    )
     return EpisodeResult(
-        batch=batch,
-        episode_return=float(episode_return),
+        batch=rec.batch(terminated=terminated, epsilon=epsilon),
+        episode_return=float(rec.episode_return),
         length=t,
         terminated=bool(terminated),
         n_advice=counts[0],

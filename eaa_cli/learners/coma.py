@@ -90,6 +90,7 @@ __all__ = [
     "ComaActor",
     "ComaCritic",
     "EpisodeBatch",
+    "EpisodeRecorder",
     "ComaLearner",
     "run_episode",
     "evaluate",
@@ -1095,6 +1096,51 @@ class ComaLearner:
 # --------------------------------------------------------------------------------------------------
 
 
+class EpisodeRecorder:
+    """Preallocated buffers of one episode (CleanRL-style), turned into an :class:`EpisodeBatch`.
+
+    Every rollout that trains a :class:`ComaLearner` records through one of these, so the batch
+    layout (obs, state, masks at t = 0..T; executed actions, rewards at t < T) lives here once.
+    """
+
+    def __init__(self, learner: ComaLearner, limit: int) -> None:
+        n, n_actions = learner.n_agents, learner.n_actions
+        self.b_obs = np.zeros((limit + 1, n, learner.obs_dim), dtype=np.float32)
+        self.b_states = np.zeros((limit + 1, learner.state_dim), dtype=np.float32)
+        self.b_masks = np.zeros((limit + 1, n, n_actions), dtype=np.int8)
+        self.b_actions = np.zeros((limit, n), dtype=np.int64)
+        self.b_rewards = np.zeros(limit, dtype=np.float32)
+        self.t = 0
+        self.episode_return = 0.0
+
+    def start(self, obs: NDArray, masks: NDArray, state: NDArray) -> None:
+        """Record the reset observation."""
+        self.b_obs[0], self.b_masks[0], self.b_states[0] = obs, masks, state
+
+    def step(
+        self, actions: NDArray, reward: float, obs: NDArray, masks: NDArray, state: NDArray
+    ) -> None:
+        """Record the executed ``actions``, their ``reward`` and the next observation."""
+        t = self.t
+        self.b_actions[t], self.b_rewards[t] = actions, reward
+        self.t = t = t + 1
+        self.b_obs[t], self.b_masks[t], self.b_states[t] = obs, masks, state
+        self.episode_return += reward
+
+    def batch(self, *, terminated: bool, epsilon: float) -> EpisodeBatch:
+        """The recorded episode, cut at its last step."""
+        t = self.t
+        return EpisodeBatch(
+            obs=self.b_obs[: t + 1],
+            states=self.b_states[: t + 1],
+            actions=self.b_actions[:t],
+            masks=self.b_masks[: t + 1],
+            rewards=self.b_rewards[:t],
+            terminated=bool(terminated),
+            epsilon=float(epsilon),
+        )
+
+
 def _rollout(
     env: Any,
     learner: ComaLearner,
@@ -1104,18 +1150,12 @@ def _rollout(
 ) -> tuple[EpisodeBatch, float]:
     """One episode through the env's array fast path; ``epsilon=None`` acts greedily."""
     limit = int(env.config.episode_limit)
-    n, n_actions = learner.n_agents, learner.n_actions
-    b_obs = np.zeros((limit + 1, n, learner.obs_dim), dtype=np.float32)
-    b_states = np.zeros((limit + 1, learner.state_dim), dtype=np.float32)
-    b_masks = np.zeros((limit + 1, n, n_actions), dtype=np.int8)
-    b_actions = np.zeros((limit, n), dtype=np.int64)
-    b_rewards = np.zeros(limit, dtype=np.float32)
-
+    rec = EpisodeRecorder(learner, limit)
     obs, masks = env.reset_arrays(seed)
-    b_obs[0], b_masks[0], b_states[0] = obs, masks, env.state()
+    rec.start(obs, masks, env.state())
     learner.start_episode()
-    episode_return, terminated, t = 0.0, False, 0
-    while t < limit:
+    terminated = False
+    while rec.t < limit:
         logits = learner.step_logits(obs)
         if epsilon is None:
             actions = greedy_actions(logits, masks)
@@ -1123,22 +1163,11 @@ def _rollout(
             actions = sample_actions(logits, masks, epsilon, rng)
         learner.record_actions(actions)
         obs, masks, reward, terminated, truncated, _ = env.step_arrays(actions)
-        b_actions[t], b_rewards[t] = actions, reward
-        t += 1
-        b_obs[t], b_masks[t], b_states[t] = obs, masks, env.state()
-        episode_return += reward
+        rec.step(actions, reward, obs, masks, env.state())
         if terminated or truncated:
             break
-    batch = EpisodeBatch(
-        obs=b_obs[: t + 1],
-        states=b_states[: t + 1],
-        actions=b_actions[:t],
-        masks=b_masks[: t + 1],
-        rewards=b_rewards[:t],
-        terminated=bool(terminated),
-        epsilon=0.0 if epsilon is None else float(epsilon),
-    )
-    return batch, float(episode_return)
+    batch = rec.batch(terminated=terminated, epsilon=0.0 if epsilon is None else epsilon)
+    return batch, float(rec.episode_return)
 
 
 def run_episode(
