@@ -8,6 +8,8 @@ bug and keeps its traceback.
 
 from __future__ import annotations
 
+from numbers import Integral
+
 __all__ = [
     "EaaError",
     "ConfigError",
@@ -17,6 +19,8 @@ __all__ = [
     "CorruptArtifactError",
     "DependencyMissingError",
     "NotFittedError",
+    "is_int",
+    "check_int",
 ]
 
 
@@ -53,3 +57,17 @@ class DependencyMissingError(EaaError, ImportError):
 
 class NotFittedError(EaaError, AttributeError):
     """A fitted object (tree, internal model) was queried before ``fit``."""
+
+
+def is_int(value: object) -> bool:
+    """True for Python and numpy integers, False for bools (which are ints to Python)."""
+    return isinstance(value, Integral) and not isinstance(value, bool)
+
+
+def check_int(name: str, value: object, *, minimum: int = 1, optional: bool = False) -> None:
+    """Raise ConfigError "'name' must be an int >= minimum; got value." unless ``value`` fits."""
+    if optional and value is None:
+        return
+    if not is_int(value) or value < minimum:  # type: ignore[operator]
+        none = " or None" if optional else ""
+        raise ConfigError(f"'{name}' must be an int >= {minimum}{none}; got {value!r}.")

@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from eaa_cli.advising.teacher import Teacher
-from eaa_cli.errors import ConfigError
+from eaa_cli.errors import ConfigError, is_int
 from eaa_cli.events import Advice, Condition, Explanation, Reuse
 from eaa_cli.learners.coma import (
     ComaLearner,
@@ -77,10 +77,6 @@ METHODS.register("aa", Method("aa", uses_teacher=True, uses_memory=False))
 METHODS.register("none", Method("none", uses_teacher=False, uses_memory=False))
 
 
-def _is_int(value: object) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
-
-
 @dataclass(frozen=True, kw_only=True)
 class StudentConfig:
     """The per-step switches of the advised student (defaults = paper)."""
@@ -101,7 +97,7 @@ class StudentConfig:
         if isinstance(g, bool) or not isinstance(g, (int, float)) or not 0.0 <= g <= 1.0:
             raise ConfigError(f"'reuse_decay' must be a float in [0, 1]; got {g!r}.")
         n = self.legacy_rebuild_every
-        if n is not None and (not _is_int(n) or n < 1):
+        if n is not None and (not is_int(n) or n < 1):
             raise ConfigError(f"'legacy_rebuild_every' must be None or an int >= 1; got {n!r}.")
 
 

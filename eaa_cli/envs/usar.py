@@ -159,7 +159,6 @@ import logging
 import warnings
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from numbers import Integral
 from typing import Any, Literal
 
 import numpy as np
@@ -168,7 +167,7 @@ from gymnasium.utils import seeding
 from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
-from eaa_cli.errors import ConfigError
+from eaa_cli.errors import ConfigError, is_int
 
 __all__ = [
     "AGENTS",
@@ -346,10 +345,6 @@ def _room_label(layout: str, room: int) -> str:
 # ----------------------------------------------------------------------------------------------
 
 
-def _is_int(value: object) -> bool:
-    return isinstance(value, Integral) and not isinstance(value, bool)
-
-
 @dataclass(frozen=True, kw_only=True)
 class UsarConfig:
     """Settings of one USAR variant; the defaults are the paper's 4-room task (`usar-4room`).
@@ -378,14 +373,14 @@ class UsarConfig:
             raise ConfigError(f"'layout' must be one of {valid}; got {self.layout!r}.")
         eligible = self.n_rubble_rooms
         if self.n_rubble is not None and not (
-            _is_int(self.n_rubble) and 0 <= self.n_rubble <= eligible
+            is_int(self.n_rubble) and 0 <= self.n_rubble <= eligible
         ):
             raise ConfigError(
                 f"'n_rubble' must be None or an int in [0, {eligible}] for layout "
                 f"{self.layout!r}; got {self.n_rubble!r}."
             )
         n_max = self.max_victims
-        if not (_is_int(self.n_victims) and 1 <= self.n_victims <= n_max):
+        if not (is_int(self.n_victims) and 1 <= self.n_victims <= n_max):
             why = (
                 f" with n_rubble={self.effective_n_rubble} (victims are buried under rubble)"
                 if VICTIMS_UNDER_RUBBLE[self.layout] and self.effective_n_rubble > 0
@@ -402,7 +397,7 @@ class UsarConfig:
                 f"'legacy_moves' must be False for layout {self.layout!r} (the move overshoot "
                 f"exists only in '14room'); got True."
             )
-        if not (_is_int(self.episode_limit) and self.episode_limit >= 1):
+        if not (is_int(self.episode_limit) and self.episode_limit >= 1):
             raise ConfigError(f"'episode_limit' must be an int >= 1; got {self.episode_limit!r}.")
 
     @property
@@ -656,7 +651,7 @@ class UsarEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):
         victims = sorted({int(r) for r in victim_rooms})
         rubble = sorted({int(r) for r in rubble_rooms})
         for name, values in (("rooms", rooms), ("victim_rooms", victims), ("rubble_rooms", rubble)):
-            if not all(_is_int(r) and 0 <= r < n for r in values):
+            if not all(is_int(r) and 0 <= r < n for r in values):
                 raise ConfigError(f"'{name}' must hold room ids in [0, {n - 1}]; got {values!r}.")
         if len(rooms) != 2:
             raise ConfigError(f"'rooms' must be (medic room, engineer room); got {rooms!r}.")

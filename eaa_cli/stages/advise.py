@@ -51,7 +51,7 @@ from eaa_cli.advising.student import (
     run_training_episode,
 )
 from eaa_cli.advising.teacher import Teacher
-from eaa_cli.errors import ConfigError
+from eaa_cli.errors import ConfigError, is_int
 from eaa_cli.events import Episode, Eval, EventWriter
 from eaa_cli.learners.coma import ComaConfig
 from eaa_cli.seeding import child_seed, make_rng
@@ -92,10 +92,6 @@ DEFAULT_EPISODES: dict[str, int] = {"4room": 5000, "14room": 16000}
 """Training episodes per env family (the paper's lengths)."""
 
 _CURVE_POINTS = 200  # eval_every default = episodes // 200, so a curve has >= 200 points
-
-
-def _is_int(value: object) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -145,17 +141,17 @@ class AdviseConfig:
         METHODS.get(self.method)
         for name in ("episodes", "eval_every"):
             value = getattr(self, name)
-            if value is not None and (not _is_int(value) or value < 1):
+            if value is not None and (not is_int(value) or value < 1):
                 raise ConfigError(f"'{name}' must be an int >= 1; got {value!r}.")
-        if not _is_int(self.eval_episodes) or self.eval_episodes < 1:
+        if not is_int(self.eval_episodes) or self.eval_episodes < 1:
             raise ConfigError(f"'eval_episodes' must be an int >= 1; got {self.eval_episodes!r}.")
-        if self.budget is not None and (not _is_int(self.budget) or self.budget < 0):
+        if self.budget is not None and (not is_int(self.budget) or self.budget < 0):
             raise ConfigError(f"'budget' must be an int >= 0; got {self.budget!r}.")
         if self.teacher_mode not in ("network", "tree"):
             raise ConfigError(
                 f"'teacher_mode' must be one of network, tree; got {self.teacher_mode!r}."
             )
-        if not _is_int(self.seed) or self.seed < 0:
+        if not is_int(self.seed) or self.seed < 0:
             raise ConfigError(f"'seed' must be an int >= 0; got {self.seed!r}.")
         if self.legacy_eval and self.method == "none":
             raise ConfigError("'legacy_eval' needs a teacher; got method 'none'.")

@@ -34,7 +34,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from eaa_cli.errors import ConfigError, CorruptArtifactError
+from eaa_cli.errors import ConfigError, CorruptArtifactError, check_int
 from eaa_cli.learners.coma import (
     ComaLearner,
     epsilon_at,
@@ -86,10 +86,6 @@ _LEGACY_USAR = {
 }
 
 
-def _is_int(value: object) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
-
-
 @dataclass(frozen=True, kw_only=True)
 class DistillConfig:
     """Everything that determines a distilled tree besides the teacher (and so its artefact id)."""
@@ -129,19 +125,14 @@ class DistillConfig:
             "heldout_episodes",
             "eval_episodes",
         ):
-            value = getattr(self, name)
-            if not _is_int(value) or value < 1:
-                raise ConfigError(f"'{name}' must be an int >= 1; got {value!r}.")
-        if self.samples is not None and (not _is_int(self.samples) or self.samples < 1):
-            raise ConfigError(f"'samples' must be an int >= 1; got {self.samples!r}.")
-        if self.max_depth is not None and (not _is_int(self.max_depth) or self.max_depth < 1):
-            raise ConfigError(f"'max_depth' must be an int >= 1; got {self.max_depth!r}.")
+            check_int(name, getattr(self, name))
+        check_int("samples", self.samples, optional=True)
+        check_int("max_depth", self.max_depth, optional=True)
         if self.criterion not in ("gini", "entropy", "log_loss"):
             raise ConfigError(
                 f"'criterion' must be one of gini, entropy, log_loss; got {self.criterion!r}."
             )
-        if not _is_int(self.seed) or self.seed < 0:
-            raise ConfigError(f"'seed' must be an int >= 0; got {self.seed!r}.")
+        check_int("seed", self.seed, minimum=0)
         if self.inputs is not None and self.inputs not in INPUT_MODES:
             raise ConfigError(
                 f"'inputs' must be one of {', '.join(INPUT_MODES)}; got {self.inputs!r}."

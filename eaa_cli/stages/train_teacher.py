@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from eaa_cli.envs import make, spec
-from eaa_cli.errors import ConfigError
+from eaa_cli.errors import ConfigError, check_int
 from eaa_cli.events import Episode, Eval, EventWriter
 from eaa_cli.learners import LEARNERS
 from eaa_cli.learners.coma import ComaConfig, ComaLearner, run_episode
@@ -65,9 +65,7 @@ class TrainTeacherConfig:
         spec(self.env)  # unknown env id -> UnknownNameError with "did you mean"
         LEARNERS.get(self.learner)
         for name in ("episodes", "eval_every", "eval_episodes"):
-            value = getattr(self, name)
-            if not isinstance(value, int) or value < 1:
-                raise ConfigError(f"'{name}' must be an int >= 1; got {value!r}.")
+            check_int(name, getattr(self, name))
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError(f"'seed' must be an int >= 0; got {self.seed!r}.")
 

@@ -72,7 +72,7 @@ import numpy as np
 from numpy.typing import NDArray
 from sklearn.tree import DecisionTreeClassifier
 
-from eaa_cli.errors import ConfigError
+from eaa_cli.errors import ConfigError, check_int, is_int
 from eaa_cli.seeding import child_seed, make_rng
 from eaa_cli.trees.paths import (
     INPUT_MODES,
@@ -122,10 +122,6 @@ episodes."""
 # --------------------------------------------------------------------------------------------------
 # Config
 # --------------------------------------------------------------------------------------------------
-
-
-def _is_int(value: object) -> bool:
-    return isinstance(value, (int, np.integer)) and not isinstance(value, bool)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -189,11 +185,8 @@ class ViperConfig:
             "legacy_n_candidates",
             "legacy_candidate_episodes",
         ):
-            value = getattr(self, name)
-            if not _is_int(value) or value < 1:
-                raise ConfigError(f"'{name}' must be an int >= 1; got {value!r}.")
-        if self.max_depth is not None and (not _is_int(self.max_depth) or self.max_depth < 1):
-            raise ConfigError(f"'max_depth' must be an int >= 1 or None; got {self.max_depth!r}.")
+            check_int(name, getattr(self, name))
+        check_int("max_depth", self.max_depth, optional=True)
         if self.input_mode is not None and self.input_mode not in INPUT_MODES:
             raise ConfigError(
                 f"'input_mode' must be one of {', '.join(INPUT_MODES)}; got {self.input_mode!r}."
@@ -202,12 +195,12 @@ class ViperConfig:
             raise ConfigError(
                 f"'criterion' must be one of gini, entropy, log_loss; got {self.criterion!r}."
             )
-        if not _is_int(self.seed) or self.seed < 0:
+        if not is_int(self.seed) or self.seed < 0:
             raise ConfigError(f"'seed' must be an int >= 0; got {self.seed!r}.")
         if not isinstance(self.legacy, bool):
             raise ConfigError(f"'legacy' must be a bool; got {self.legacy!r}.")
         if self.legacy_max_length is not None and (
-            not _is_int(self.legacy_max_length) or self.legacy_max_length < 1
+            not is_int(self.legacy_max_length) or self.legacy_max_length < 1
         ):
             raise ConfigError(
                 f"'legacy_max_length' must be an int >= 1 or None; got {self.legacy_max_length!r}."
@@ -580,7 +573,7 @@ def evaluate_policy(
     Episode k resets with ``child_seed(seed, EVAL_SEED_KEY, k)``, the same starts as the teachers'
     evaluation, so the two are compared on equal episodes.
     """
-    if not _is_int(n_episodes) or n_episodes < 1:
+    if not is_int(n_episodes) or n_episodes < 1:
         raise ConfigError(f"'n_episodes' must be an int >= 1; got {n_episodes!r}.")
     act = _tree_act(policy)
     return np.array(
