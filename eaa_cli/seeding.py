@@ -15,6 +15,7 @@ from collections.abc import Iterator
 import numpy as np
 
 __all__ = [
+    "single_threaded",
     "stable_hash",
     "seed_sequence",
     "make_rng",
@@ -64,3 +65,29 @@ def torch_init_seed(seed: int, *keys: object) -> Iterator[None]:
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(child_seed(seed, *keys))
         yield
+
+
+class single_threaded(contextlib.ContextDecorator):  # noqa: N801 (used as a decorator)
+    """Run a stage with BLAS (numpy, sklearn) and torch pinned to one thread, then restore them.
+
+    Float reductions then happen in the same order on every machine, core count and executor, so
+    the same seed gives the same bytes (a 2-thread OpenBLAS matmul may sum in another order).
+    """
+
+    def _recreate_cm(self) -> single_threaded:  # a fresh one per decorated call (re-entrant)
+        return type(self)()
+
+    def __enter__(self) -> single_threaded:
+        import torch
+        from threadpoolctl import threadpool_limits
+
+        self._torch_threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        self._limits = threadpool_limits(limits=1)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        import torch
+
+        self._limits.restore_original_limits()
+        torch.set_num_threads(self._torch_threads)

@@ -1,4 +1,4 @@
-"""The shared validation helpers give sklearn-style one-line messages."""
+"""Shared validation helpers (sklearn-style messages) and the single-thread stage guard."""
 
 from __future__ import annotations
 
@@ -33,3 +33,21 @@ def test_check_int_passes_valid_values() -> None:
     check_int("n", 1)
     check_int("n", 0, minimum=0)
     check_int("n", None, optional=True)
+
+
+def test_single_threaded_pins_and_restores_threads() -> None:
+    import torch
+    from threadpoolctl import threadpool_info
+
+    from eaa_cli.seeding import single_threaded
+
+    before = torch.get_num_threads()
+
+    @single_threaded()
+    def inside() -> tuple[int, list[int]]:
+        return torch.get_num_threads(), [p["num_threads"] for p in threadpool_info()]
+
+    torch_threads, blas_threads = inside()
+    assert torch_threads == 1 and all(n == 1 for n in blas_threads)
+    assert inside() == (1, blas_threads)  # re-entrant: a fresh context per call
+    assert torch.get_num_threads() == before

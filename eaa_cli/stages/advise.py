@@ -54,7 +54,7 @@ from eaa_cli.advising.teacher import Teacher
 from eaa_cli.errors import ConfigError, is_int
 from eaa_cli.events import Episode, Eval, EventWriter
 from eaa_cli.learners.coma import ComaConfig
-from eaa_cli.seeding import child_seed, make_rng
+from eaa_cli.seeding import child_seed, make_rng, single_threaded
 from eaa_cli.stages.distill import LoadedTree, load_tree
 from eaa_cli.stages.teachers import (
     INFO_FILE,
@@ -253,6 +253,7 @@ def _check_inputs(config: AdviseConfig, teacher: LoadedTeacher, tree: LoadedTree
         )
 
 
+@single_threaded()
 def advise(
     config: AdviseConfig,
     teacher: str,
@@ -283,7 +284,6 @@ def advise(
     ...            ArtifactStore("artifacts"))
     >>> m.metrics["budget_exhaustion_episode"], m.metrics["auc_deployed"]   # doctest: +SKIP
     """
-    torch.set_num_threads(1)
     started = time.perf_counter()
     loaded = load_teacher(store, teacher)
     loaded_tree = load_tree(store, tree) if tree is not None else None

@@ -31,7 +31,6 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-import torch
 from numpy.typing import NDArray
 
 from eaa_cli.errors import ConfigError, CorruptArtifactError, check_int
@@ -43,7 +42,7 @@ from eaa_cli.learners.coma import (
     sample_actions,
 )
 from eaa_cli.learners.coma import evaluate as coma_evaluate
-from eaa_cli.seeding import child_seed
+from eaa_cli.seeding import child_seed, single_threaded
 from eaa_cli.stages.teachers import load_teacher
 from eaa_cli.store import ArtifactStore, Manifest
 from eaa_cli.trees.paths import INPUT_MODES, TreePolicy
@@ -305,6 +304,7 @@ def _metrics(
     return metrics
 
 
+@single_threaded()
 def distill(
     config: DistillConfig,
     teacher: str,
@@ -331,7 +331,6 @@ def distill(
     >>> m = distill(DistillConfig(iterations=15), "teacher-4room", ArtifactStore("artifacts"))
     >>> m.metrics["fidelity"], m.metrics["tree_return"]                # doctest: +SKIP
     """
-    torch.set_num_threads(1)
     started = time.perf_counter()
     loaded = load_teacher(store, teacher)
     env = loaded.make_env()

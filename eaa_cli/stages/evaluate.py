@@ -12,12 +12,11 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import torch
 
 from eaa_cli.envs import make
 from eaa_cli.errors import ConfigError, WrongArtifactKindError
 from eaa_cli.learners.coma import evaluate as coma_evaluate
-from eaa_cli.seeding import child_seed
+from eaa_cli.seeding import child_seed, single_threaded
 from eaa_cli.stages.teachers import load_teacher
 from eaa_cli.store import ArtifactStore, Manifest
 
@@ -122,6 +121,7 @@ EVALUATORS: dict[str, Callable] = {
 }
 
 
+@single_threaded()
 def evaluate_artifact(
     store: ArtifactStore,
     ref: str,
@@ -133,7 +133,6 @@ def evaluate_artifact(
     """Evaluate the artefact ``ref`` greedily for ``n_episodes`` on ``env`` (default: its own)."""
     if n_episodes < 1:
         raise ConfigError(f"'episodes' must be an int >= 1; got {n_episodes}.")
-    torch.set_num_threads(1)
     manifest = store.resolve(ref)
     evaluator = EVALUATORS.get(manifest.kind)
     if evaluator is None:

@@ -18,7 +18,7 @@ import torch
 from eaa_cli.envs import make, spec
 from eaa_cli.errors import ConfigError
 from eaa_cli.learners.coma import ComaConfig, ComaLearner, evaluate
-from eaa_cli.seeding import child_seed
+from eaa_cli.seeding import child_seed, single_threaded
 from eaa_cli.stages.teachers import write_teacher_files
 from eaa_cli.store import ArtifactStore, Manifest, file_sha256
 
@@ -63,6 +63,7 @@ def _load_state(path: Path) -> dict[str, torch.Tensor]:
         ) from None
 
 
+@single_threaded()
 def import_legacy_teacher(
     config: ImportLegacyConfig,
     store: ArtifactStore,
@@ -72,7 +73,6 @@ def import_legacy_teacher(
     command: list[str] | None = None,
 ) -> Manifest:
     """Store the legacy weights in ``config.path`` as a teacher for ``config.env``."""
-    torch.set_num_threads(1)
     path = Path(config.path)
     actor_state, critic_state = _load_state(path / ACTOR_FILE), _load_state(path / CRITIC_FILE)
     env = make(config.env)

@@ -29,7 +29,7 @@ from eaa_cli.errors import ConfigError, check_int
 from eaa_cli.events import Episode, Eval, EventWriter
 from eaa_cli.learners import LEARNERS
 from eaa_cli.learners.coma import ComaConfig, ComaLearner, run_episode
-from eaa_cli.seeding import child_seed, make_rng
+from eaa_cli.seeding import child_seed, make_rng, single_threaded
 from eaa_cli.stages.teachers import make_learner, write_teacher_files
 from eaa_cli.store import ArtifactStore, Build, Manifest
 
@@ -144,6 +144,7 @@ def _save_checkpoint(path: Path, state: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
+@single_threaded()
 def train_teacher(
     config: TrainTeacherConfig,
     store: ArtifactStore,
@@ -160,7 +161,6 @@ def train_teacher(
     A finished artefact with the same id is returned as is unless ``force``. With ``resume`` the run
     continues from the last checkpoint of this id, if there is one.
     """
-    torch.set_num_threads(1)
     started = time.perf_counter()
     with store.build(
         kind="teacher",
