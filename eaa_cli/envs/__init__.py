@@ -130,43 +130,37 @@ def make(env_id: str, *, render_mode: str | None = None, **overrides: Any) -> An
 _USAR_ENV = "eaa_cli.envs.usar:UsarEnv"
 _USAR_CONFIG = "eaa_cli.envs.usar:UsarConfig"
 
-register(
-    EnvSpec(
-        id="usar-4room",
-        entry_point=_USAR_ENV,
-        config_entry_point=_USAR_CONFIG,
-        kwargs={"layout": "4room", "n_victims": 1, "n_rubble": None, "episode_limit": 15},
-        description="USAR 2x2 rooms, medic + engineer, rubble in all 4 rooms, 1 buried victim",
-        family="usar",
-    )
+# The paper's USAR environments (DESIGN.md §6): id, config fields, one-line description.
+_USAR_IDS = (
+    (
+        "usar-4room",
+        {"layout": "4room", "n_victims": 1, "n_rubble": None, "episode_limit": 15},
+        "USAR 2x2 rooms, medic + engineer, rubble in all 4 rooms, 1 buried victim",
+    ),
+    (
+        "usar-4room-norubble",
+        {"layout": "4room", "n_victims": 1, "n_rubble": 0, "episode_limit": 15},
+        "USAR 2x2 rooms, no rubble, 1 victim (transfer source)",
+    ),
+    (
+        "usar-4room-rubble3",
+        {"layout": "4room", "n_victims": 1, "n_rubble": 3, "episode_limit": 15},
+        "USAR 2x2 rooms, rubble in 3 rooms, 1 buried victim (transfer target)",
+    ),
+    (
+        "usar-14room",
+        {"layout": "14room", "n_victims": 2, "n_rubble": None, "episode_limit": 50},
+        "USAR 12 rooms + 2 hallways, rubble in all 12 rooms, 2 buried victims",
+    ),
 )
-register(
-    EnvSpec(
-        id="usar-4room-norubble",
-        entry_point=_USAR_ENV,
-        config_entry_point=_USAR_CONFIG,
-        kwargs={"layout": "4room", "n_victims": 1, "n_rubble": 0, "episode_limit": 15},
-        description="USAR 2x2 rooms, no rubble, 1 victim (transfer source)",
-        family="usar",
+for _id, _kwargs, _description in _USAR_IDS:
+    register(
+        EnvSpec(
+            id=_id,
+            entry_point=_USAR_ENV,
+            config_entry_point=_USAR_CONFIG,
+            kwargs=_kwargs,
+            description=_description,
+            family="usar",
+        )
     )
-)
-register(
-    EnvSpec(
-        id="usar-4room-rubble3",
-        entry_point=_USAR_ENV,
-        config_entry_point=_USAR_CONFIG,
-        kwargs={"layout": "4room", "n_victims": 1, "n_rubble": 3, "episode_limit": 15},
-        description="USAR 2x2 rooms, rubble in 3 rooms, 1 buried victim (transfer target)",
-        family="usar",
-    )
-)
-register(
-    EnvSpec(
-        id="usar-14room",
-        entry_point=_USAR_ENV,
-        config_entry_point=_USAR_CONFIG,
-        kwargs={"layout": "14room", "n_victims": 2, "n_rubble": None, "episode_limit": 50},
-        description="USAR 12 rooms + 2 hallways, rubble in all 12 rooms, 2 buried victims",
-        family="usar",
-    )
-)
