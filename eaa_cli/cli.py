@@ -27,7 +27,7 @@ from rich.table import Table
 from rich.tree import Tree
 
 from eaa_cli import __version__
-from eaa_cli.errors import EaaError
+from eaa_cli.errors import EaaError, WrongArtifactKindError
 
 __all__ = ["app", "main"]
 
@@ -924,24 +924,19 @@ def artifacts_gc(
 
 
 # --- logs -----------------------------------------------------------------------------------------
-def _action_names(ctx: typer.Context, ref: str) -> list[str] | None:
-    store = _store(ctx)
-    manifest = store.resolve(ref)
-    if "teacher.json" in manifest.outputs:
-        return json.loads(store.file(manifest, "teacher.json").read_text()).get("action_names")
-    return None
-
-
-def _events_path(ctx: typer.Context, ref: str) -> Path:
+def _event_log(ctx: typer.Context, ref: str) -> tuple[Path, list[str] | None]:
+    """The verified ``events.mcap`` of artefact ``ref``, and its action names if it has them."""
     store = _store(ctx)
     manifest = store.resolve(ref)
     if "events.mcap" not in manifest.outputs:
-        from eaa_cli.errors import WrongArtifactKindError
-
         raise WrongArtifactKindError(
             f"artefact {manifest.id} ({manifest.kind}) has no event log; pass a teacher or run id"
         )
-    return store.file(manifest, "events.mcap")
+    action_names = None
+    if "teacher.json" in manifest.outputs:
+        info = json.loads(store.file(manifest, "teacher.json").read_text())
+        action_names = info.get("action_names")
+    return store.file(manifest, "events.mcap"), action_names
 
 
 @logs_app.command("summary")
@@ -953,7 +948,7 @@ def logs_summary(ctx: typer.Context, run: RefArg, as_json: JsonOpt = False) -> N
     """
     from eaa_cli.events import summarize
 
-    summary = summarize(_events_path(ctx, run))
+    summary = summarize(_event_log(ctx, run)[0])
     if as_json:
         _print_json(summary)
         return
@@ -1006,17 +1001,15 @@ def logs_show(
     from eaa_cli.events import format_event, read_events
 
     topics = [channel] if channel is not None else None
+    path, action_names = _event_log(ctx, run)
     events = []
-    for topic, event in read_events(
-        _events_path(ctx, run), topics=topics, episode=episode, agent=agent
-    ):
+    for topic, event in read_events(path, topics=topics, episode=episode, agent=agent):
         events.append((topic, event))
         if len(events) >= limit:
             break
     if as_json:
         _print_json([{"topic": t, **e} for t, e in events])
         return
-    action_names = _action_names(ctx, run)
     for topic, event in events:
         line = format_event(topic, event, action_names=action_names)
         console.print(f"{topic:13s} {line}", markup=False, highlight=False, soft_wrap=True)

@@ -32,7 +32,7 @@ import numpy as np
 
 from eaa_cli.advising.teacher import Teacher
 from eaa_cli.errors import ConfigError, is_int
-from eaa_cli.events import Advice, Condition, Explanation, Reuse
+from eaa_cli.events import Advice, Explanation, Reuse
 from eaa_cli.learners.coma import (
     ComaLearner,
     EpisodeBatch,
@@ -193,19 +193,6 @@ class EpisodeResult:
     n_reuse: int = 0
 
 
-def _conditions(path: DecisionPath) -> list[Condition]:
-    return [
-        Condition(
-            feature_idx=c.feature_idx,
-            feature_name=c.feature_name,
-            op=c.op,
-            threshold=c.threshold,
-            value=c.value,
-        )
-        for c in path.conditions
-    ]
-
-
 def run_training_episode(
     env: Any,
     student: Student,
@@ -331,7 +318,7 @@ def run_training_episode(
                             agent=agents[i],
                             tree_id=student.tree_id,
                             leaf_id=path.leaf_id,
-                            conditions=_conditions(path),
+                            conditions=[c.to_dict() for c in path.conditions],
                             leaf_action=path.leaf_action,
                             leaf_action_name=path.leaf_action_name,
                             confidence=path.confidence,

@@ -29,6 +29,7 @@ from __future__ import annotations
 import json
 import logging
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
@@ -401,7 +402,7 @@ def _run(
     budget_left = teacher.budget if teacher is not None else 0
     exhausted_at: int | None = None
     clock = 0
-    recent: list[float] = []
+    recent: deque[float] = deque(maxlen=100)
     since_eval: list[float] = []
 
     with EventWriter(out / EVENTS_FILE, metadata=metadata) as writer:
@@ -499,7 +500,7 @@ def _run(
                 ("n_reuse", res.n_reuse),
             ):
                 training[key].append(value)
-            recent = (recent + [res.episode_return])[-100:]
+            recent.append(res.episode_return)
             since_eval.append(res.episode_return)
             eval_return = add_eval(j + 1) if (j + 1) in eval_points else None
             if eval_return is None:

@@ -20,7 +20,7 @@ from eaa_cli.seeding import child_seed, single_threaded
 from eaa_cli.stages.teachers import load_teacher
 from eaa_cli.store import ArtifactStore, Manifest
 
-__all__ = ["EvalReport", "evaluate_artifact", "check_compatible"]
+__all__ = ["EvalReport", "evaluate_artifact", "target_env"]
 
 
 @dataclass(frozen=True)
@@ -42,10 +42,20 @@ class EvalReport:
         return dict(self.__dict__)
 
 
-def check_compatible(
-    manifest: Manifest, trained_on: str, model_dims: tuple[int, int], env, env_id: str
-):
-    """Raise ConfigError when a policy's observation/action sizes do not fit ``env``."""
+def target_env(
+    manifest: Manifest,
+    trained_on: str,
+    overrides: dict,
+    model_dims: tuple[int, int],
+    env_id: str | None,
+) -> tuple[object, str]:
+    """The env a policy trained on ``trained_on`` is evaluated in (default: its own) and its id.
+
+    The training overrides apply only to the policy's own env. Raises ConfigError when the
+    policy's observation/action sizes ``model_dims`` do not fit the env.
+    """
+    env_id = env_id or trained_on
+    env = make(env_id, **(overrides if env_id == trained_on else {}))
     obs_dim, n_actions = model_dims
     if (env.obs_dim, env.n_actions) != (obs_dim, n_actions):
         raise ConfigError(
@@ -53,23 +63,22 @@ def check_compatible(
             f"{n_actions} actions) and cannot act in {env_id} (obs {env.obs_dim}, "
             f"{env.n_actions} actions); pass an --env with the same layout"
         )
+    return env, env_id
 
 
 def _evaluate_teacher(
     store: ArtifactStore, ref: str, env_id: str | None, n_episodes: int, seed: int
 ):
     teacher = load_teacher(store, ref)
-    env_id = env_id or teacher.env_id
-    overrides = teacher.env_overrides if env_id == teacher.env_id else {}
-    env = make(env_id, **overrides)
-    check_compatible(
+    learner = teacher.learner
+    env, env_id = target_env(
         teacher.manifest,
         teacher.env_id,
-        (teacher.learner.obs_dim, teacher.learner.n_actions),
-        env,
+        teacher.env_overrides,
+        (learner.obs_dim, learner.n_actions),
         env_id,
     )
-    returns = coma_evaluate(env, teacher.learner, n_episodes=n_episodes, seed=seed, greedy=True)
+    returns = coma_evaluate(env, learner, n_episodes=n_episodes, seed=seed, greedy=True)
     return teacher.manifest, env_id, returns
 
 
@@ -85,11 +94,12 @@ def _evaluate_tree(store: ArtifactStore, ref: str, env_id: str | None, n_episode
     from eaa_cli.trees.viper import evaluate_policy
 
     tree = load_tree(store, ref)
-    env_id = env_id or tree.env_id
-    overrides = tree.env_overrides if env_id == tree.env_id else {}
-    env = make(env_id, **overrides)
-    check_compatible(
-        tree.manifest, tree.env_id, (tree.policy.obs_dim, tree.policy.n_actions), env, env_id
+    env, env_id = target_env(
+        tree.manifest,
+        tree.env_id,
+        tree.env_overrides,
+        (tree.policy.obs_dim, tree.policy.n_actions),
+        env_id,
     )
     returns = evaluate_policy(env, tree.policy, n_episodes=n_episodes, seed=seed)
     return tree.manifest, env_id, returns
@@ -101,10 +111,10 @@ def _evaluate_run(store: ArtifactStore, ref: str, env_id: str | None, n_episodes
     from eaa_cli.stages.advise import load_run
 
     run = load_run(store, ref)
-    env_id = env_id or run.env_id
-    env = make(env_id, **(run.env_overrides if env_id == run.env_id else {}))
     learner = run.student.learner
-    check_compatible(run.manifest, run.env_id, (learner.obs_dim, learner.n_actions), env, env_id)
+    env, env_id = target_env(
+        run.manifest, run.env_id, run.env_overrides, (learner.obs_dim, learner.n_actions), env_id
+    )
     returns = [
         run_eval_episode(
             env, run.student, seed=child_seed(seed, "coma-eval", k), deployed=True

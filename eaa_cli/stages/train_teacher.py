@@ -16,6 +16,7 @@ import json
 import logging
 import os
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -208,7 +209,7 @@ def _train(
             logger.warning("ignoring the checkpoint of %s; pass --resume to continue it", build.id)
     evals = [r for r in history if r["type"] == "eval"]
     eval_points = set(config.eval_points)
-    recent: list[float] = [r["return"] for r in history if r["type"] == "episode"][-100:]
+    recent = deque((r["return"] for r in history if r["type"] == "episode"), maxlen=100)
 
     def add_eval(episode: int) -> None:
         result = _evaluate_at(eval_env, learner, config, episode)
@@ -247,7 +248,7 @@ def _train(
             }
         )
         episode += 1
-        recent = (recent + [float(ep_return)])[-100:]
+        recent.append(float(ep_return))
         eval_return = None
         if episode in eval_points:
             add_eval(episode)
