@@ -27,7 +27,7 @@ from rich.table import Table
 from rich.tree import Tree
 
 from eaa_cli import __version__
-from eaa_cli.errors import EaaError, WrongArtifactKindError
+from eaa_cli.errors import ConfigError, EaaError, WrongArtifactKindError
 
 __all__ = ["app", "main"]
 
@@ -166,7 +166,7 @@ def envs_list(
                 "description": env_spec.description,
                 "agents": list(env.possible_agents),
                 "obs_dim": env.obs_dim,
-                "state_dim": env.state_dim,
+                "state_dim": getattr(env, "state_dim", None),
                 "n_actions": env.n_actions,
                 "action_names": list(env.action_names),
                 "episode_limit": env.config.episode_limit,
@@ -184,7 +184,7 @@ def envs_list(
             r["id"],
             ", ".join(r["agents"]),
             str(r["obs_dim"]),
-            str(r["state_dim"]),
+            "-" if r["state_dim"] is None else str(r["state_dim"]),
             f"{r['n_actions']}: {', '.join(r['action_names'])}",
             str(r["episode_limit"]),
             r["description"],
@@ -197,6 +197,27 @@ def envs_list(
                 console.print(f"  {i:3d}  {name}")
 
 
+@envs_app.command("render")
+@_user_errors
+def envs_render(
+    env: Annotated[str, typer.Argument(help="Registered env id (eaa envs list).")],
+    seed: SeedOpt = 0,
+    steps: Annotated[
+        int, typer.Option("--steps", min=0, help="Random steps to show after the reset.")
+    ] = 0,
+) -> None:
+    """Draw an episode's start as text, then STEPS seeded random steps.
+
+    Examples: eaa envs render pacman-classic --seed 3 ; eaa envs render usar-4room --steps 5
+    """
+    from eaa_cli.envs.render import render_frames
+
+    for t, frame in enumerate(render_frames(env, seed=seed, steps=steps)):
+        if steps:
+            console.print(f"[bold]step {t}[/bold]")
+        console.print(frame, markup=False, highlight=False)
+
+
 # --- train-teacher --------------------------------------------------------------------------------
 @app.command("train-teacher")
 @_user_errors
@@ -205,12 +226,24 @@ def train_teacher_cmd(
     env: Annotated[
         str, typer.Option("--env", help="Registered env id (eaa envs list).")
     ] = "usar-4room",
-    episodes: Annotated[int, typer.Option("--episodes", min=1, help="Training episodes.")] = 16000,
+    episodes: Annotated[
+        int | None, typer.Option("--episodes", min=1, help="COMA: training episodes [16000].")
+    ] = None,
+    iterations: Annotated[
+        int | None,
+        typer.Option("--iterations", min=1, help="PPO: iterations of 5,000 steps [150]."),
+    ] = None,
+    learner: Annotated[
+        str | None, typer.Option("--learner", help="coma or ppo [the env's: USAR coma, Pacman ppo]")
+    ] = None,
     seed: SeedOpt = 0,
     name: NameOpt = None,
     eval_every: Annotated[
-        int, typer.Option("--eval-every", min=1, help="Episodes between greedy evaluations.")
-    ] = 200,
+        int | None,
+        typer.Option(
+            "--eval-every", min=1, help="Episodes (COMA) / iterations (PPO) between evaluations."
+        ),
+    ] = None,
     eval_episodes: Annotated[
         int, typer.Option("--eval-episodes", min=1, help="Episodes per evaluation.")
     ] = 50,
@@ -218,31 +251,49 @@ def train_teacher_cmd(
         bool, typer.Option("--resume", help="Continue an interrupted run from its checkpoint.")
     ] = False,
     checkpoint_every: Annotated[
-        int, typer.Option("--checkpoint-every", min=1, help="Episodes between checkpoints.")
+        int,
+        typer.Option(
+            "--checkpoint-every", min=1, help="Episodes (COMA) / iterations (PPO) per checkpoint."
+        ),
     ] = 500,
     force: ForceOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
-    """Train a COMA teacher team from scratch and store it as a teacher artefact.
+    """Train a teacher from scratch (COMA team for USAR, PPO for Pacman) and store it.
 
     Examples: eaa train-teacher --env usar-4room --episodes 16000 --name teacher-4room ;
-    eaa train-teacher --env usar-14room --episodes 40000 --eval-every 1000 --resume
+    eaa train-teacher --env usar-14room --episodes 40000 --eval-every 1000 --resume ;
+    eaa train-teacher --env pacman-classic --iterations 150 --name teacher-pacman
     """
     from eaa_cli.stages.train_teacher import TrainTeacherConfig, train_teacher
 
+    lengths = {"episodes": episodes, "iterations": iterations}
     config = TrainTeacherConfig(
-        env=env, episodes=episodes, seed=seed, eval_every=eval_every, eval_episodes=eval_episodes
+        env=env,
+        learner=learner,
+        seed=seed,
+        eval_every=eval_every,
+        eval_episodes=eval_episodes,
+        **{k: v for k, v in lengths.items() if v is not None},
     )
+    unit = "iterations" if config.learner == "ppo" else "episodes"
+    other = "episodes" if unit == "iterations" else "iterations"
+    if lengths[other] is not None:
+        raise ConfigError(
+            f"--{other} does not apply to the {config.learner} learner; pass --{unit} instead"
+        )
     store = _store(ctx)
     with _stage_progress(
         "[bold]train-teacher[/bold] {task.fields[env]}",
-        "ε {task.fields[eps]:.3f}  recent {task.fields[recent]:.2f}  eval {task.fields[ev]}",
+        "{task.fields[eps]}recent {task.fields[recent]:.2f}  eval {task.fields[ev]}",
         as_json,
     ) as bar:
-        task = bar.add_task("train", total=episodes, env=env, eps=0.5, recent=0.0, ev="-")
+        task = bar.add_task("train", total=config.length, env=env, eps="", recent=0.0, ev="-")
 
         def on_progress(p) -> None:
-            fields = {"eps": p.epsilon, "recent": p.recent_return}
+            fields = {"recent": p.recent_return}
+            if p.epsilon is not None:
+                fields["eps"] = f"ε {p.epsilon:.3f}  "
             if p.eval_return is not None:
                 fields["ev"] = f"{p.eval_return:.2f}"
             bar.update(task, completed=p.episode, **fields)

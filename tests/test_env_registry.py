@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import pytest
 
 import eaa_cli.envs as envs
-from eaa_cli.envs import EnvSpec, list_envs, make, register, spec
+from eaa_cli.envs import EnvSpec, list_envs, make, make_vec, register, spec
 from eaa_cli.errors import ConfigError, UnknownNameError
 from eaa_cli.registry import Registry
 
@@ -22,8 +22,10 @@ def test_registered_ids_in_order() -> None:
         "usar-4room-norubble",
         "usar-4room-rubble3",
         "usar-14room",
+        "pacman-classic",
     ]
-    assert all(s.family == "usar" and s.description for s in list_envs())
+    assert [s.family for s in list_envs()] == ["usar"] * 4 + ["pacman"]
+    assert all(s.description for s in list_envs())
 
 
 @pytest.mark.parametrize(
@@ -83,13 +85,13 @@ def test_unknown_id_suggests_the_closest() -> None:
         make("usar-4rom")
     assert str(info.value) == (
         "unknown env id 'usar-4rom'. Did you mean 'usar-4room'? "
-        "Valid: usar-4room, usar-4room-norubble, usar-4room-rubble3, usar-14room"
+        "Valid: usar-4room, usar-4room-norubble, usar-4room-rubble3, usar-14room, pacman-classic"
     )
     with pytest.raises(UnknownNameError) as info:
         spec("pong")
     assert str(info.value) == (
         "unknown env id 'pong'. "
-        "Valid: usar-4room, usar-4room-norubble, usar-4room-rubble3, usar-14room"
+        "Valid: usar-4room, usar-4room-norubble, usar-4room-rubble3, usar-14room, pacman-classic"
     )
 
 
@@ -208,3 +210,14 @@ def test_importing_the_registry_does_not_import_env_code() -> None:
     code = "import sys, eaa_cli.envs; print('eaa_cli.envs.usar' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+def test_make_vec_builds_the_vectorised_core_or_says_which_envs_have_one() -> None:
+    vec = make_vec("pacman-classic", 3, episode_limit=7)
+    assert vec.n_games == 3 and vec.config.episode_limit == 7
+    assert vec.reset(0).shape == (3, 13)
+    with pytest.raises(ConfigError) as info:
+        make_vec("usar-4room", 2)
+    assert str(info.value) == (
+        "env 'usar-4room' has no vectorised core; envs that have one: pacman-classic"
+    )

@@ -14,8 +14,10 @@ mistake       I(s) >= t and the student's own proposal != the teacher's action
 ============  ===========================================================================
 
 I(s) is the state importance the teacher sees (COMA: spread of the actor logits over the available
-actions). Thresholds and budgets per env family are in :data:`DEFAULT_THRESHOLDS` and
-:data:`DEFAULT_BUDGETS` (the original's ``experiment_parameter.py``).
+actions; PPO: max − min of the log-softmax). Thresholds, budgets and the alternative period per env
+family are in :data:`DEFAULT_THRESHOLDS`, :data:`DEFAULT_BUDGETS` and
+:data:`DEFAULT_ALTERNATIVE_EVERY` (USAR: the original's ``experiment_parameter.py``; Pacman: its
+``advise.py`` and the paper's b = 10, spec/pacman_hfo_original.md §1.8).
 
 Reads and writes nothing; a heuristic only keeps its call counters.
 """
@@ -42,23 +44,34 @@ __all__ = [
     "make_heuristic",
     "default_threshold",
     "default_budget",
+    "default_alternative_every",
+    "DEFAULT_ALTERNATIVE_EVERY",
 ]
 
 logger = logging.getLogger(__name__)
 
-DEFAULT_BUDGETS: dict[str, int] = {"4room": 10000, "14room": 30000}
-"""Advice budget per env family (spec §3.4 ``teacher_max_advice_budget``)."""
+DEFAULT_BUDGETS: dict[str, int] = {"4room": 10000, "14room": 30000, "pacman": 10}
+"""Advice budget per env family (USAR: spec §3.4 ``teacher_max_advice_budget``; Pacman: b = 10)."""
 
 DEFAULT_THRESHOLDS: dict[str, dict[str, float]] = {
     "4room": {"importance": 1.5, "mistake": 3.0},
     "14room": {"importance": 2.0, "mistake": 2.0},
+    "pacman": {"importance": 0.4, "mistake": 0.3},
 }
-"""Importance threshold t per env family and heuristic (spec §3.4)."""
+"""Importance threshold t per env family and heuristic (USAR spec §3.4, Pacman spec §1.8)."""
+
+DEFAULT_ALTERNATIVE_EVERY: dict[str, int] = {"4room": 4, "14room": 4, "pacman": 5}
+"""The alternative heuristic's period k per env family (USAR: 4; Pacman: every 5th call)."""
 
 
 def default_budget(family: str) -> int:
-    """The spec's budget for an env family ("4room", "14room"); 10,000 for unknown families."""
+    """The spec's budget for an env family ("4room", "14room", "pacman"); 10,000 if unknown."""
     return DEFAULT_BUDGETS.get(family, DEFAULT_BUDGETS["4room"])
+
+
+def default_alternative_every(family: str) -> int:
+    """The alternative heuristic's period k for an env family; 4 for unknown families."""
+    return DEFAULT_ALTERNATIVE_EVERY.get(family, 4)
 
 
 def default_threshold(family: str, heuristic: str) -> float | None:
@@ -73,9 +86,11 @@ class HeuristicConfig:
     """Parameters of a heuristic."""
 
     threshold: float | None = None
-    """importance threshold t for importance / mistake (4-room 1.5 / 3, 14-room 2 / 2)"""
+    """importance threshold t for importance / mistake (4-room 1.5 / 3, 14-room 2 / 2, Pacman
+    0.4 / 0.3)"""
     alternative_every: int = 4
-    """alternative advises on every k-th call (original: ``alternative_advice_freq = 4``)"""
+    """alternative advises on every k-th call (USAR original: ``alternative_advice_freq = 4``;
+    Pacman: 5)"""
     legacy_shared_alternative_counter: bool = False
     """share one call counter between agents, as the original (starves the medic, spec §3.3)"""
 

@@ -8,10 +8,13 @@ For agent i at step t of training episode j:
     confident explanation is stored in the internal model at once (``/advice``, ``/explanation``);
 (c) else take the student's own sampled action.
 
-The COMA learner is trained on the EXECUTED actions (advised, reused or its own), and the teacher
-network sees every step with those executed actions. Methods (:data:`METHODS`): ``eaa`` (with the
-internal model), ``aa`` (plain action advising: same heuristics and budget, no explanation, no
-memory; spec §7.1) and ``none`` (no teacher).
+The learner is trained on the EXECUTED actions (advised, reused or its own; a PPO student can
+record its sampled ones instead, the original Pacman code's behaviour), and the teacher network sees
+every step with those executed actions. The learner records the episode through its
+``online_recorder``: COMA keeps the episode for one update at its end (``EpisodeResult.batch``),
+PPO fills its rollout buffer and updates whenever the buffer is full. Methods (:data:`METHODS`):
+``eaa`` (with the internal model), ``aa`` (plain action advising: same heuristics and budget, no
+explanation, no memory; spec §7.1) and ``none`` (no teacher).
 
 Evaluation (:func:`run_eval_episode`) is clean and greedy, with no teacher and no budget: the
 *deployed* student (internal model, else its policy) or the *policy* alone. ``legacy`` evaluation
@@ -33,13 +36,7 @@ import numpy as np
 from eaa_cli.advising.teacher import Teacher
 from eaa_cli.errors import ConfigError, is_int
 from eaa_cli.events import Advice, Explanation, Reuse
-from eaa_cli.learners.coma import (
-    ComaLearner,
-    EpisodeBatch,
-    EpisodeRecorder,
-    greedy_actions,
-    sample_actions,
-)
+from eaa_cli.learners.policy import greedy_actions, sample_actions
 from eaa_cli.registry import Registry
 from eaa_cli.trees.memory import UNDECIDED, InternalModel
 from eaa_cli.trees.paths import Explanation as DecisionPath
@@ -53,6 +50,7 @@ __all__ = [
     "EpisodeResult",
     "run_training_episode",
     "run_eval_episode",
+    "run_eval_games",
 ]
 
 logger = logging.getLogger(__name__)
@@ -107,7 +105,8 @@ class Student:
 
     Parameters
     ----------
-    learner : the student's COMA learner (trained on the executed actions)
+    learner : the student's learner (COMA or PPO; a :class:`~eaa_cli.learners.policy.StepPolicy`
+        with an ``online_recorder``)
     agents : agent names, in env order
     method : ``eaa``, ``aa`` or ``none``
     n_features, n_actions, input_mode : what the teacher's trees read (``paths.tree_inputs``)
@@ -115,7 +114,7 @@ class Student:
     tree_id : artefact id of the tree the explanations come from (for the events)
     """
 
-    learner: ComaLearner
+    learner: Any
     agents: tuple[str, ...]
     method: Method
     n_features: int
@@ -183,14 +182,17 @@ class Student:
 class EpisodeResult:
     """One played episode."""
 
-    batch: EpisodeBatch | None
-    """the training batch (None for evaluation episodes)"""
+    batch: Any
+    """the episode's training batch when the learner updates once per episode (COMA), else None
+    (evaluation episodes, and PPO, which updates inside the episode)"""
     episode_return: float
     length: int
     terminated: bool
     n_advice: int = 0
     n_explanations: int = 0
     n_reuse: int = 0
+    stats: dict[str, float] = field(default_factory=dict)
+    """learner statistics of updates done during the episode (PPO)"""
 
 
 def run_training_episode(
@@ -207,7 +209,8 @@ def run_training_episode(
 ) -> EpisodeResult:
     """Play training episode ``episode_idx`` with advice; the caller then updates the learner.
 
-    Call ``student.learner.begin_training_episode()`` first (it anneals ε). ``seed`` resets the env,
+    A COMA learner: call ``student.learner.begin_training_episode()`` first (it anneals ε), then
+    update on ``result.batch``; a PPO learner updates itself. ``seed`` resets the env,
     ``rng`` draws the student's actions and the reuse coins. Events are logged at clock
     ``clock + t`` (t = step in the episode).
     """
@@ -217,8 +220,8 @@ def run_training_episode(
     agents = student.agents
     models = student.models
     cfg = student.config
-    rec = EpisodeRecorder(learner, limit)
-    epsilon = learner.epsilon
+    rec = learner.online_recorder(limit)
+    epsilon = rec.epsilon
     reuse_p = student.reuse_probability(episode_idx)
     needs_x = models is not None or (teacher is not None and teacher.tree is not None)
     counts = [0, 0, 0]  # advice, explanations, reuse
@@ -232,7 +235,7 @@ def run_training_episode(
     terminated, t = False, 0
     while t < limit:
         logits = learner.step_logits(obs)
-        proposal = sample_actions(logits, masks, epsilon, rng)
+        proposal = rec.propose(logits, masks, rng)
         x = (
             tree_inputs(obs, prev, t, n_actions=student.n_actions, mode=student.input_mode)
             if needs_x
@@ -331,19 +334,30 @@ def run_training_episode(
         if teacher is not None:
             teacher.record(executed)
         obs, masks, reward, terminated, truncated, _ = env.step_arrays(executed)
-        rec.step(executed, reward, obs, masks, env.state())
+        rec.step(
+            executed,
+            reward,
+            obs,
+            masks,
+            env.state(),
+            proposal=proposal,
+            terminated=terminated,
+            truncated=truncated,
+        )
         prev = executed
         t += 1
         if terminated or truncated:
             break
+    batch, stats = rec.finish(terminated=bool(terminated))
     return EpisodeResult(
-        batch=rec.batch(terminated=terminated, epsilon=epsilon),
+        batch=batch,
         episode_return=float(rec.episode_return),
         length=t,
         terminated=bool(terminated),
         n_advice=counts[0],
         n_explanations=counts[1],
         n_reuse=counts[2],
+        stats=stats,
     )
 
 
@@ -418,3 +432,44 @@ def run_eval_episode(
     return EpisodeResult(
         batch=None, episode_return=float(episode_return), length=t, terminated=bool(terminated)
     )
+
+
+def run_eval_games(
+    vec: Any, student: Student, seeds: list[int], *, deployed: bool
+) -> list[tuple[float, int]]:
+    """Clean greedy evaluation episodes of a single-agent student, played at once on ``vec``.
+
+    Game k of the vectorised env ``vec`` (``len(seeds)`` games) is reset with ``seeds[k]``; the
+    episodes are those of :func:`run_eval_episode` with the same seeds and ``deployed`` (the
+    internal model where it decides, else the greedy policy), stepped together: one batched
+    forward pass and one batched internal-model query per step. The learner needs a batched
+    ``policy(obs) -> (logits, values)`` (PPO). Returns (return, length) per seed.
+    """
+    learner = student.learner
+    n = len(seeds)
+    assert learner.n_agents == 1, "batched evaluation is for single-agent students"
+    assert vec.n_games == n, f"the vector env has {vec.n_games} games for {n} seeds"
+    model = student.models[0] if (deployed and student.models is not None) else None
+    all_actions = np.ones((n, learner.n_actions), dtype=np.int8)
+    obs = vec.reset([int(s) for s in seeds])
+    prev = np.full((n, 1), -1, dtype=np.int64)
+    returns = np.zeros(n, dtype=np.float64)
+    lengths = np.zeros(n, dtype=np.int64)
+    running = np.ones(n, dtype=bool)
+    t = 0
+    while running.any():
+        logits, _ = learner.policy(obs)
+        actions = greedy_actions(logits, all_actions)
+        if model is not None:
+            x = tree_inputs(
+                obs[:, None, :], prev, t, n_actions=student.n_actions, mode=student.input_mode
+            )[:, 0, :]
+            decided, _ = model.decide(x)
+            actions = np.where(decided != UNDECIDED, decided, actions)
+        obs, reward, terminated, truncated = vec.step(actions)
+        returns += np.where(running, reward, 0.0)
+        lengths += running
+        running &= ~(np.asarray(terminated, bool) | np.asarray(truncated, bool))
+        prev = actions[:, None]
+        t += 1
+    return [(float(r), int(k)) for r, k in zip(returns, lengths, strict=True)]

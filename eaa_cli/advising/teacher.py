@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from eaa_cli.advising.heuristics import Heuristic
 from eaa_cli.errors import ConfigError
-from eaa_cli.learners.coma import ComaLearner, greedy_actions, importance, sample_actions
+from eaa_cli.learners.policy import StepPolicy, greedy_actions, importance, sample_actions
 from eaa_cli.trees.paths import Explanation, TreePolicy, masked_greedy
 
 __all__ = ["TeacherAdvice", "Teacher", "explanation_reason", "CONFIDENCE_MIN"]
@@ -92,7 +92,7 @@ class Teacher:
     def __init__(
         self,
         *,
-        network: ComaLearner | None,
+        network: StepPolicy | None,
         tree: TreePolicy | None,
         heuristic: Heuristic,
         budget: int,
@@ -135,8 +135,11 @@ class Teacher:
         student_logits: NDArray[np.float32] | None = None,
         epsilon: float | None = None,
         rng: np.random.Generator | None = None,
-    ) -> tuple[NDArray[np.int64], NDArray[np.float64]]:
+    ) -> tuple[NDArray[np.int64] | None, NDArray[np.float64] | None]:
         """See this step: the teacher's actions and I(s) per agent.
+
+        Once the budget is spent, a feed-forward teacher (``network.recurrent`` False, or a
+        tree-only teacher) skips the step and returns ``(None, None)``.
 
         Parameters
         ----------
@@ -147,6 +150,11 @@ class Teacher:
         epsilon, rng : sample the network's action at ε instead of greedy (the original's ε-noisy
             teacher, spec §9.5; only with ``legacy_teacher_epsilon``)
         """
+        recurrent = self.network is not None and getattr(self.network, "recurrent", True)
+        if self.budget <= 0 and not recurrent:
+            # nothing left to advise and no recurrent state to keep up to date: skip the work
+            self._actions = self._importance = self._tree_actions = None
+            return None, None
         if self.tree is not None and tree_inputs is not None:
             probs = self.tree.action_probs(tree_inputs)
             self._tree_actions = masked_greedy(probs, masks)
@@ -184,9 +192,9 @@ class Teacher:
 
         Budget is spent only when ``training``; evaluation advice (the legacy protocol) is free.
         """
-        assert self._actions is not None, "call observe() before advise()"
         if self.budget <= 0:
             return None
+        assert self._actions is not None, "call observe() before advise()"
         action = int(self._actions[agent_idx])
         imp = float(self._importance[agent_idx])
         if not self.heuristic.fires(agent_idx, imp, action, int(student_action)):

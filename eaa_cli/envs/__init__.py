@@ -2,7 +2,9 @@
 
 Gymnasium-style ``register`` / ``make``: every env id a user can type resolves here.
 ``make(id, **overrides)`` builds the registered config with ``overrides`` applied to its fields
-(validated by the config's ``__post_init__``) and passes it to the env's entry point. Entry
+(validated by the config's ``__post_init__``) and passes it to the env's entry point;
+``make_vec(id, n, **overrides)`` builds the env family's vectorised core (n games stepped at once
+with numpy), for the envs that have one. Entry
 points are ``"module:attr"`` strings, imported on first use, so this module imports no env code
 and new env families (pacman, hfo) only add ``register(...)`` lines.
 
@@ -30,7 +32,7 @@ from typing import Any
 from eaa_cli.errors import ConfigError
 from eaa_cli.registry import Registry
 
-__all__ = ["EnvSpec", "ENVS", "register", "make", "spec", "list_envs"]
+__all__ = ["EnvSpec", "ENVS", "register", "make", "make_vec", "spec", "list_envs"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -50,6 +52,9 @@ class EnvSpec:
     """one line for listings (``eaa envs``)"""
     family: str = ""
     """env family, e.g. usar, pacman or hfo"""
+    vector_entry_point: str | Callable[..., Any] | None = None
+    """vectorised core, or a ``"module:attr"`` string for it; called as
+    ``vector_entry_point(config, n_games)``; None = the env has none"""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "kwargs", MappingProxyType(dict(self.kwargs)))
@@ -102,6 +107,38 @@ def list_envs() -> list[EnvSpec]:
     return [env_spec for _, env_spec in ENVS.items()]
 
 
+def _config(env_spec: EnvSpec, overrides: dict[str, Any]) -> Any:
+    valid = env_spec.option_names
+    for name in overrides:
+        if name not in valid:
+            close = difflib.get_close_matches(name, valid, n=1)
+            hint = f" Did you mean {close[0]!r}?" if close else ""
+            raise ConfigError(
+                f"unknown option {name!r} for env {env_spec.id!r}.{hint} Valid: {', '.join(valid)}"
+            )
+    return env_spec.config_cls(**{**env_spec.kwargs, **overrides})
+
+
+def make_vec(env_id: str, n_games: int, **overrides: Any) -> Any:
+    """Build ``n_games`` games of ``env_id`` stepped at once (its vectorised core).
+
+    Raises
+    ------
+    UnknownNameError
+        ``env_id`` is not registered.
+    ConfigError
+        the env has no vectorised core, or an override is invalid.
+    """
+    env_spec = spec(env_id)
+    if env_spec.vector_entry_point is None:
+        with_vec = [s.id for _, s in ENVS.items() if s.vector_entry_point is not None]
+        raise ConfigError(
+            f"env {env_id!r} has no vectorised core; envs that have one: "
+            f"{', '.join(with_vec) or 'none'}"
+        )
+    return _load(env_spec.vector_entry_point)(_config(env_spec, overrides), n_games)
+
+
 def make(env_id: str, *, render_mode: str | None = None, **overrides: Any) -> Any:
     """Build the env registered as ``env_id``, with config fields updated by ``overrides``.
 
@@ -113,16 +150,7 @@ def make(env_id: str, *, render_mode: str | None = None, **overrides: Any) -> An
         an override names no config field, or a value is out of range.
     """
     env_spec = spec(env_id)
-    valid = env_spec.option_names
-    for name in overrides:
-        if name not in valid:
-            close = difflib.get_close_matches(name, valid, n=1)
-            hint = f" Did you mean {close[0]!r}?" if close else ""
-            raise ConfigError(
-                f"unknown option {name!r} for env {env_id!r}.{hint} Valid: {', '.join(valid)}"
-            )
-    config = env_spec.config_cls(**{**env_spec.kwargs, **overrides})
-    return env_spec.env_factory(config, render_mode=render_mode)
+    return env_spec.env_factory(_config(env_spec, overrides), render_mode=render_mode)
 
 
 # --- registrations ------------------------------------------------------------------------------
@@ -164,3 +192,16 @@ for _id, _kwargs, _description in _USAR_IDS:
             family="usar",
         )
     )
+
+# The paper's Pacman task (DESIGN.md §6, spec/pacman_hfo_original.md §1).
+register(
+    EnvSpec(
+        id="pacman-classic",
+        entry_point="eaa_cli.envs.pacman:PacmanEnv",
+        config_entry_point="eaa_cli.envs.pacman:PacmanConfig",
+        vector_entry_point="eaa_cli.envs.pacman:PacmanVec",
+        kwargs={},
+        description="Pacman on originalClassic, 4 directional ghosts, 13 binary features",
+        family="pacman",
+    )
+)

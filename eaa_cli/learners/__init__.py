@@ -13,6 +13,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from eaa_cli.learners.coma import ComaLearner
+from eaa_cli.learners.ppo import PPOLearner
 from eaa_cli.registry import Registry
 
 __all__ = ["Learner", "LEARNERS"]
@@ -57,3 +58,4 @@ class Learner(Protocol):
 
 LEARNERS: Registry[type] = Registry("learner")
 LEARNERS.register("coma", ComaLearner)
+LEARNERS.register("ppo", PPOLearner)

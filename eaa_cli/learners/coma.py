@@ -63,7 +63,6 @@ from __future__ import annotations
 
 import copy
 import logging
-import math
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -75,7 +74,14 @@ from scipy.special import expit
 from torch import nn
 
 from eaa_cli.errors import ConfigError
-from eaa_cli.seeding import child_seed, make_rng, torch_init_seed
+from eaa_cli.learners.policy import (
+    evaluate,
+    greedy_actions,
+    importance,
+    policy_probs,
+    sample_actions,
+)
+from eaa_cli.seeding import torch_init_seed
 
 __all__ = [
     "ComaConfig",
@@ -222,89 +228,6 @@ def epsilon_at(config: ComaConfig, n_train_episodes: int) -> float:
             break
         eps = eps - config.epsilon_anneal
     return eps
-
-
-def policy_probs(logits: Any, masks: Any, epsilon: float) -> Any:
-    """The original's policy ``(1 − ε)·softmax(all logits) + ε/|avail|``, masked, renormalised.
-
-    Works on numpy arrays (float64 result, used by the rollout) and torch tensors (differentiable,
-    used by the update). Unavailable entries are exactly 0 and the rows sum to 1.
-
-    Parameters
-    ----------
-    logits : (..., n_actions) actor logits
-    masks : (..., n_actions) availability, 1 = available
-    """
-    if isinstance(logits, torch.Tensor):
-        avail = torch.as_tensor(masks) > 0
-        n_avail = avail.sum(dim=-1, keepdim=True).clamp(min=1).to(logits.dtype)
-        mixed = (1.0 - epsilon) * torch.softmax(logits, dim=-1) + epsilon / n_avail
-        mixed = torch.where(avail, mixed, torch.zeros_like(mixed))
-        return mixed / mixed.sum(dim=-1, keepdim=True).clamp(min=torch.finfo(mixed.dtype).tiny)
-    z = np.asarray(logits, dtype=np.float64)
-    avail = np.asarray(masks) > 0
-    e = np.exp(z - z.max(axis=-1, keepdims=True))
-    soft = e / e.sum(axis=-1, keepdims=True)
-    n_avail = np.maximum(avail.sum(axis=-1, keepdims=True), 1)
-    mixed = np.where(avail, (1.0 - epsilon) * soft + epsilon / n_avail, 0.0)
-    return mixed / np.maximum(mixed.sum(axis=-1, keepdims=True), np.finfo(np.float64).tiny)
-
-
-def importance(logits: NDArray, masks: NDArray) -> NDArray[np.float64]:
-    """State importance I(s) = max − min of the actor logits over the available actions (spec §3.2).
-
-    Parameters
-    ----------
-    logits : (n_agents, n_actions) actor logits of the current step
-    masks : (n_agents, n_actions) availability, 1 = available
-
-    Returns
-    -------
-    (n_agents,) float64 spreads (0 when a single action is available).
-    """
-    z = np.asarray(logits, dtype=np.float64)
-    avail = np.asarray(masks) > 0
-    return np.where(avail, z, -np.inf).max(axis=-1) - np.where(avail, z, np.inf).min(axis=-1)
-
-
-def greedy_actions(logits: NDArray, masks: NDArray) -> NDArray[np.int64]:
-    """Argmax of the logits over the available actions, per agent; ties go to the lowest index."""
-    avail = np.asarray(masks) > 0
-    return np.where(avail, logits, -np.inf).argmax(axis=-1).astype(np.int64)
-
-
-def sample_actions(
-    logits: NDArray, masks: NDArray, epsilon: float, rng: np.random.Generator
-) -> NDArray[np.int64]:
-    """Sample one action per agent from :func:`policy_probs`; never returns an unavailable action.
-
-    Notes
-    -----
-    Draws exactly ``n_agents`` uniforms from ``rng`` and inverts the CDF of the unnormalised weights
-    ``avail·((1 − ε)·e^z + ε·Σe^z/|avail|)`` (∝ π), with ``u = 1 − rng.random()`` in (0, 1] so that
-    the chosen entry always has weight > 0. Plain Python floats: for a handful of actions this is
-    several times faster than numpy's per-call overhead.
-    """
-    uniforms = rng.random(len(logits)).tolist()
-    chosen = []
-    for z, m, u in zip(
-        np.asarray(logits).tolist(), np.asarray(masks).tolist(), uniforms, strict=True
-    ):
-        z_max = max(z)
-        e = [math.exp(v - z_max) for v in z]
-        n_avail = sum(1 for v in m if v > 0)
-        floor = epsilon * sum(e) / max(n_avail, 1)
-        cdf, acc = [], 0.0
-        for e_a, m_a in zip(e, m, strict=True):
-            if m_a > 0:
-                acc += (1.0 - epsilon) * e_a + floor
-            cdf.append(acc)
-        if acc > 0.0:  # the first c >= target > 0 always sits on a weight > 0
-            target = (1.0 - u) * acc
-            chosen.append(next(a for a, c in enumerate(cdf) if c >= target))
-        else:  # ε = 0 and every available e^z underflowed: the best available action
-            chosen.append(max((a for a in range(len(m)) if m[a] > 0), key=lambda a: z[a]))
-    return np.array(chosen, dtype=np.int64)
 
 
 def actor_inputs(obs: NDArray, actions: NDArray, n_actions: int) -> NDArray[np.float32]:
@@ -714,6 +637,9 @@ class ComaLearner:
     seed : seeds the network initialisation (``torch_init_seed(seed, "coma")``)
     """
 
+    recurrent = True
+    """the actor's GRU state follows every step (a teacher must observe each one)"""
+
     def __init__(
         self,
         config: ComaConfig,
@@ -777,6 +703,10 @@ class ComaLearner:
         return self._epsilon
 
     # --- acting (numpy forward pass, one step at a time) -----------------------------------------
+
+    def online_recorder(self, limit: int) -> EpisodeRecorder:
+        """What an advised student's episode is recorded with (one per episode, at its ε)."""
+        return EpisodeRecorder(self, limit)
 
     def start_episode(self) -> None:
         """Reset the recurrent state (zero hidden, no last action); snapshot the actor weights."""
@@ -1104,6 +1034,8 @@ class EpisodeRecorder:
     """
 
     def __init__(self, learner: ComaLearner, limit: int) -> None:
+        self.epsilon = float(learner.epsilon)
+        """the ε of the episode (read when the recorder is made, after the annealing)"""
         n, n_actions = learner.n_agents, learner.n_actions
         self.b_obs = np.zeros((limit + 1, n, learner.obs_dim), dtype=np.float32)
         self.b_states = np.zeros((limit + 1, learner.state_dim), dtype=np.float32)
@@ -1117,15 +1049,35 @@ class EpisodeRecorder:
         """Record the reset observation."""
         self.b_obs[0], self.b_masks[0], self.b_states[0] = obs, masks, state
 
+    def propose(
+        self, logits: NDArray, masks: NDArray, rng: np.random.Generator
+    ) -> NDArray[np.int64]:
+        """The learner's own actions for this step: sampled from π at the episode's ε."""
+        return sample_actions(logits, masks, self.epsilon, rng)
+
     def step(
-        self, actions: NDArray, reward: float, obs: NDArray, masks: NDArray, state: NDArray
+        self,
+        actions: NDArray,
+        reward: float,
+        obs: NDArray,
+        masks: NDArray,
+        state: NDArray,
+        **_: Any,
     ) -> None:
-        """Record the executed ``actions``, their ``reward`` and the next observation."""
+        """Record the executed ``actions``, their ``reward`` and the next observation.
+
+        Extra keywords of the online-recorder protocol (``proposal``, ``terminated``, ...) are
+        accepted and ignored: COMA learns from the executed actions of whole episodes.
+        """
         t = self.t
         self.b_actions[t], self.b_rewards[t] = actions, reward
         self.t = t = t + 1
         self.b_obs[t], self.b_masks[t], self.b_states[t] = obs, masks, state
         self.episode_return += reward
+
+    def finish(self, *, terminated: bool) -> tuple[EpisodeBatch, dict[str, float]]:
+        """End of the episode: its batch (the caller runs the update) and no statistics yet."""
+        return self.batch(terminated=terminated, epsilon=self.epsilon), {}
 
     def batch(self, *, terminated: bool, epsilon: float) -> EpisodeBatch:
         """The recorded episode, cut at its last step."""
@@ -1187,27 +1139,3 @@ def run_episode(
     ``reset_arrays``/``step_arrays``/``state`` and ``config.episode_limit``.
     """
     return _rollout(env, learner, seed, rng, learner.epsilon if explore else None)
-
-
-def evaluate(
-    env: Any,
-    learner: ComaLearner,
-    *,
-    n_episodes: int,
-    seed: int,
-    greedy: bool = True,
-) -> NDArray[np.float64]:
-    """Returns of ``n_episodes`` clean evaluation episodes (no training, no exploration).
-
-    ``greedy=True``: argmax over the available actions (DESIGN §5.5). ``greedy=False``: the
-    original's protocol, sampling from π at ε = 0 (spec §9.3). Episode k resets the env with
-    ``child_seed(seed, "coma-eval", k)``, so the same seed gives the same episodes for any learner.
-    """
-    if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 1:
-        raise ConfigError(f"'n_episodes' must be an int >= 1; got {n_episodes!r}.")
-    rng = None if greedy else make_rng(seed, "coma-eval-actions")
-    epsilon = None if greedy else 0.0
-    returns = np.empty(n_episodes, dtype=np.float64)
-    for k in range(n_episodes):
-        _, returns[k] = _rollout(env, learner, child_seed(seed, "coma-eval", k), rng, epsilon)
-    return returns

@@ -1,4 +1,4 @@
-"""Stage ``advise``: train a COMA student with a teacher that advises (EAA, AA) or without (none).
+"""Stage ``advise``: train a student with a teacher that advises (EAA, AA) or without (none).
 
 Reads: a ``teacher`` artefact and (for EAA, or a tree-only teacher) a ``tree`` artefact distilled
 from it; both are hash-checked by the store before they are loaded. Writes (kind ``run``, inputs
@@ -16,9 +16,12 @@ from it; both are hash-checked by the store before they are loaded. Writes (kind
   (DESIGN.md §4), at a logical clock = env steps done, flushed at every episode end.
 
 Semantics are DESIGN.md §5 (see :mod:`eaa_cli.advising.student`); defaults are the paper's, and the
-original's quirks are ``legacy_*`` switches. Defaults per env family (spec/usar_original.md §3.4):
-4-room budget 10,000, thresholds importance 1.5 / mistake 3, 5,000 episodes; 14-room budget
-30,000, thresholds 2 / 2, 16,000 episodes. Evaluation runs every ``episodes // 200`` training
+original's quirks are ``legacy_*`` switches. The student learns with its env's learner (USAR: COMA,
+one update per episode; Pacman: PPO, one update per 5,000 steps). Defaults per env family
+(spec/usar_original.md §3.4, spec/pacman_hfo_original.md §1.8): 4-room budget 10,000, thresholds
+importance 1.5 / mistake 3, alternative every 4th call, 5,000 episodes; 14-room budget 30,000,
+thresholds 2 / 2, every 4th, 16,000 episodes; Pacman budget 10, thresholds 0.4 / 0.3, every 5th,
+10,000 episodes. Evaluation runs every ``episodes // 200`` training
 episodes (so a curve has 201 points) with 20 greedy episodes on fixed starts (the same starts at
 every point and for every method with one seed). A tree must come from the same env as the
 teacher; a tree distilled from another teacher is refused unless ``allow_foreign_tree``.
@@ -40,6 +43,7 @@ import torch
 from eaa_cli.advising.heuristics import (
     HEURISTICS,
     HeuristicConfig,
+    default_alternative_every,
     default_budget,
     default_threshold,
     make_heuristic,
@@ -49,18 +53,23 @@ from eaa_cli.advising.student import (
     Student,
     StudentConfig,
     run_eval_episode,
+    run_eval_games,
     run_training_episode,
 )
 from eaa_cli.advising.teacher import Teacher
+from eaa_cli.envs import make_vec, spec
 from eaa_cli.errors import ConfigError, is_int
 from eaa_cli.events import Episode, Eval, EventWriter
 from eaa_cli.learners.coma import ComaConfig
+from eaa_cli.learners.ppo import PPOConfig
 from eaa_cli.seeding import child_seed, make_rng, single_threaded
 from eaa_cli.stages.distill import LoadedTree, load_tree
 from eaa_cli.stages.teachers import (
     INFO_FILE,
     LoadedTeacher,
+    default_learner,
     learner_from_info,
+    learner_info,
     load_teacher,
     make_learner,
 )
@@ -76,6 +85,7 @@ __all__ = [
     "LoadedRun",
     "load_run",
     "DEFAULT_EPISODES",
+    "settings_family",
     "CURVES_FILE",
     "MODEL_FILE",
     "EVENTS_FILE",
@@ -89,8 +99,17 @@ EVENTS_FILE = "events.mcap"
 STUDENT_FILE = "student.pt"
 STUDENT_INFO_FILE = "student.json"
 
-DEFAULT_EPISODES: dict[str, int] = {"4room": 5000, "14room": 16000}
-"""Training episodes per env family (the paper's lengths)."""
+DEFAULT_EPISODES: dict[str, int] = {"4room": 5000, "14room": 16000, "pacman": 10000}
+"""Training episodes per env family (the paper's lengths; Pacman: ≈ 750k steps, spec §1.6)."""
+
+
+def settings_family(env_id: str, env: Any) -> str:
+    """The key of the per-env defaults: the USAR layout ("4room", "14room"), else the env family."""
+    family = spec(env_id).family
+    if family == "usar":
+        return str(env.config.layout)
+    return family
+
 
 _CURVE_POINTS = 200  # eval_every default = episodes // 200, so a curve has >= 200 points
 
@@ -109,8 +128,8 @@ class AdviseConfig:
     """advised (agent, step) pairs in training; None = per env family (10,000 / 30,000)"""
     threshold: float | None = None
     """importance threshold for importance / mistake; None = per env family (spec §3.4)"""
-    alternative_every: int = 4
-    """alternative heuristic period k (original: 4)"""
+    alternative_every: int | None = None
+    """alternative heuristic period k; None = per env family (USAR 4, Pacman 5)"""
     reuse_decay: float = 1.0
     """reuse decay γ (paper Alg. 1); 1.0 = never decay"""
     eval_every: int | None = None
@@ -135,12 +154,17 @@ class AdviseConfig:
     seed: int = 0
     """the one seed every random draw derives from"""
     coma: ComaConfig = field(default_factory=ComaConfig)
-    """the student's COMA hyperparameters (the original's values)"""
+    """the student's COMA hyperparameters (USAR; the original's values)"""
+    ppo: PPOConfig = field(
+        default_factory=lambda: PPOConfig(n_envs=1, rollout_fragment_length=5000)
+    )
+    """the student's PPO hyperparameters (Pacman; the original's values: one game, an update
+    every 5,000 steps)"""
 
     def __post_init__(self) -> None:
         HEURISTICS.get(self.heuristic)  # UnknownNameError with "did you mean"
         METHODS.get(self.method)
-        for name in ("episodes", "eval_every"):
+        for name in ("episodes", "eval_every", "alternative_every"):
             value = getattr(self, name)
             if value is not None and (not is_int(value) or value < 1):
                 raise ConfigError(f"'{name}' must be an int >= 1; got {value!r}.")
@@ -154,20 +178,34 @@ class AdviseConfig:
             )
         if not is_int(self.seed) or self.seed < 0:
             raise ConfigError(f"'seed' must be an int >= 0; got {self.seed!r}.")
+        if self.ppo.n_envs != 1:
+            raise ConfigError(
+                f"an advised PPO student plays one game; 'ppo.n_envs' must be 1 (with "
+                f"rollout_fragment_length = train_batch_size); got {self.ppo.n_envs}."
+            )
         if self.legacy_eval and self.method == "none":
             raise ConfigError("'legacy_eval' needs a teacher; got method 'none'.")
         # the sub-configs validate the rest
         self.heuristic_config()
         self.student_config()
 
+    def to_dict(self, family: str, learner: str) -> dict[str, Any]:
+        """The config as stored in a run's manifest: per-family defaults resolved, and only the
+        student's own learner's hyperparameters (``learner`` = ``"coma"`` or ``"ppo"``)."""
+        doc = asdict(self)
+        doc["alternative_every"] = self.heuristic_config(family).alternative_every
+        doc.pop("ppo" if learner == "coma" else "coma")
+        return doc
+
     def heuristic_config(self, family: str = "4room") -> HeuristicConfig:
         """The heuristic's parameters for an env family."""
         threshold = self.threshold
         if threshold is None:
             threshold = default_threshold(family, self.heuristic)
+        every = self.alternative_every
         return HeuristicConfig(
             threshold=threshold,
-            alternative_every=self.alternative_every,
+            alternative_every=default_alternative_every(family) if every is None else every,
             legacy_shared_alternative_counter=self.legacy_shared_alternative_counter,
         )
 
@@ -181,7 +219,7 @@ class AdviseConfig:
         )
 
     def settings(self, family: str) -> AdviseSettings:
-        """The concrete numbers for an env family (``"4room"``, ``"14room"``)."""
+        """The concrete numbers for an env family (``"4room"``, ``"14room"``, ``"pacman"``)."""
         episodes = self.episodes or DEFAULT_EPISODES.get(family, DEFAULT_EPISODES["4room"])
         return AdviseSettings(
             family=family,
@@ -290,13 +328,18 @@ def advise(
     loaded_tree = load_tree(store, tree) if tree is not None else None
     _check_inputs(config, loaded, loaded_tree)
     env = loaded.make_env()
-    family = str(getattr(env.config, "layout", "4room"))
+    family = settings_family(loaded.env_id, env)
     settings = config.settings(family)
+    student_learner = default_learner(loaded.env_id)
     inputs = [loaded.manifest.id] + ([loaded_tree.manifest.id] if loaded_tree else [])
     with store.build(
         kind="run",
         stage="advise",
-        config={**asdict(config), "env": loaded.env_id, "settings": asdict(settings)},
+        config={
+            **config.to_dict(family, student_learner),
+            "env": loaded.env_id,
+            "settings": asdict(settings),
+        },
         inputs=inputs,
         seed=config.seed,
         command=command or [],
@@ -321,7 +364,10 @@ def _evaluate(
     seeds: list[int],
     *,
     deployed: bool,
+    vec: Any = None,
 ) -> list[tuple[float, int]]:
+    if vec is not None:  # the same episodes, stepped together
+        return run_eval_games(vec, student, seeds, deployed=deployed)
     out = []
     for s in seeds:
         res = run_eval_episode(env, student, seed=s, deployed=deployed)
@@ -358,7 +404,9 @@ def _run(
     n_agents = len(agents)
     policy = loaded_tree.policy if loaded_tree is not None else None
     tree_id = loaded_tree.manifest.id if loaded_tree is not None else ""
-    learner = make_learner(env, config.coma, child_seed(config.seed, "student"))
+    learner_config = config.ppo if default_learner(loaded.env_id) == "ppo" else config.coma
+    learner = make_learner(env, learner_config, child_seed(config.seed, "student"))
+    per_episode_update = learner_config is config.coma
     teacher: Teacher | None = None
     if method.uses_teacher:
         heuristic = make_heuristic(
@@ -382,6 +430,12 @@ def _run(
         tree_id=tree_id,
     )
     eval_seeds = [child_seed(config.seed, "eval", k) for k in range(config.eval_episodes)]
+    # single-agent students of envs with a vectorised core play the eval episodes together
+    eval_vec = (
+        make_vec(loaded.env_id, len(eval_seeds), **loaded.env_overrides)
+        if spec(loaded.env_id).vector_entry_point is not None and hasattr(learner, "policy")
+        else None
+    )
     eval_points = set(settings.eval_points)
     out = build.dir
     metadata = {
@@ -412,9 +466,9 @@ def _run(
 
         def add_eval(episode: int) -> float:
             # --- clean greedy evaluation: no teacher, no budget
-            policy_res = _evaluate(student, eval_env, eval_seeds, deployed=False)
+            policy_res = _evaluate(student, eval_env, eval_seeds, deployed=False, vec=eval_vec)
             deployed_res = (
-                _evaluate(student, eval_env, eval_seeds, deployed=True)
+                _evaluate(student, eval_env, eval_seeds, deployed=True, vec=eval_vec)
                 if method.uses_memory
                 else policy_res  # without an internal model the deployed student is its policy
             )
@@ -450,9 +504,9 @@ def _run(
 
         add_eval(0)
         for j in range(settings.episodes):
-            # --- one advised training episode, then one COMA update on the executed actions
-            learner.begin_training_episode()
-            epsilon = learner.epsilon
+            # --- one advised training episode (COMA: then one update on its executed actions;
+            # PPO updates inside the episode whenever its rollout buffer is full)
+            epsilon = learner.begin_training_episode() if per_episode_update else None
             res = run_training_episode(
                 env,
                 student,
@@ -464,8 +518,7 @@ def _run(
                 log=log,
                 clock=clock,
             )
-            assert res.batch is not None
-            stats = learner.update(res.batch)
+            stats = learner.update(res.batch) if per_episode_update else res.stats
             if teacher is not None:
                 budget_left = teacher.budget
                 if budget_left == 0 and exhausted_at is None and settings.budget > 0:
@@ -478,7 +531,7 @@ def _run(
                     episode=j,
                     episode_return=res.episode_return,
                     length=res.length,
-                    epsilon=float(epsilon),
+                    epsilon=None if epsilon is None else float(epsilon),
                     budget_left=budget_left if teacher is not None else None,
                     internal_model_size=sum(sizes) if method.uses_memory else None,
                     terminated=res.terminated,
@@ -520,16 +573,9 @@ def _run(
     # --- the rest of the artefact
     torch.save(learner.policy_state_dict(), out / STUDENT_FILE)
     student_info = {
-        "learner": "coma",
         "env": loaded.env_id,
         "env_overrides": loaded.env_overrides,
-        "coma": asdict(config.coma),
-        "obs_dim": env.obs_dim,
-        "state_dim": env.state_dim,
-        "n_actions": env.n_actions,
-        "agents": list(agents),
-        "feature_names": list(env.feature_names),
-        "action_names": list(env.action_names),
+        **learner_info(learner, env),
         "teacher": loaded.manifest.id,
         "tree": tree_id or None,
         "method": config.method,

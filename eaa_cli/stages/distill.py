@@ -12,12 +12,16 @@ Reads: a ``teacher`` artefact (its payloads are hash-checked before ``torch.load
 - metrics: held-out fidelity (overall and per agent), the tree policy's greedy return and the
   teacher's on the same evaluation episodes, their ratio, and nodes / depth / leaves per agent.
 
-The teacher enters VIPER through :class:`ComaOracle`, the COMA implementation of
-:class:`eaa_cli.trees.viper.TeacherOracle`: it observes every step of every episode (its GRU state
-follows the executed actions) and labels states with its greedy action; ℓ(s) is the actor-logit
-spread I(s) (spec/usar_original.md §3.2), because COMA's critic values are counterfactual and need
-the global state and the other agents' actions, which a tree rollout's labelling query does not
-have.
+The teacher enters VIPER through :class:`PolicyOracle`, which serves any step policy (COMA, PPO)
+as a :class:`eaa_cli.trees.viper.TeacherOracle`: it observes every step of every episode (a COMA
+GRU state follows the executed actions) and labels states with its greedy action; ℓ(s) is the
+logit spread I(s) (COMA: spec/usar_original.md §3.2, because COMA's critic values are
+counterfactual and need the global state and the other agents' actions, which a tree rollout's
+labelling query does not have; PPO: max − min log-softmax, spec/pacman_hfo_original.md §1.7).
+
+The trees' inputs default to what determines the teacher's action: the observation, last action
+and step for the recurrent COMA teacher, the observation alone for the feed-forward PPO teacher.
+Legacy distillation (the original USAR VIPER) exists for COMA teachers only.
 """
 
 from __future__ import annotations
@@ -34,14 +38,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from eaa_cli.errors import ConfigError, CorruptArtifactError, check_int
-from eaa_cli.learners.coma import (
-    ComaLearner,
-    epsilon_at,
+from eaa_cli.learners.coma import ComaLearner, epsilon_at
+from eaa_cli.learners.policy import (
+    StepPolicy,
+    evaluate,
     greedy_actions,
     importance,
     sample_actions,
 )
-from eaa_cli.learners.coma import evaluate as coma_evaluate
 from eaa_cli.seeding import child_seed, single_threaded
 from eaa_cli.stages.teachers import load_teacher
 from eaa_cli.store import ArtifactStore, Manifest
@@ -59,6 +63,7 @@ from eaa_cli.trees.viper import (
 __all__ = [
     "DistillConfig",
     "DistillProgress",
+    "PolicyOracle",
     "ComaOracle",
     "LoadedTree",
     "distill",
@@ -137,8 +142,12 @@ class DistillConfig:
                 f"'inputs' must be one of {', '.join(INPUT_MODES)}; got {self.inputs!r}."
             )
 
-    def viper_config(self, env: Any) -> ViperConfig:
-        """The :class:`ViperConfig` for ``env`` (legacy filters and sample counts depend on it)."""
+    def viper_config(self, env: Any, *, recurrent: bool = True) -> ViperConfig:
+        """The :class:`ViperConfig` for ``env`` (legacy filters and sample counts depend on it).
+
+        ``recurrent``: the teacher's action depends on more than the observation (COMA), so the
+        default tree inputs add the last action and the step.
+        """
         legacy: dict[str, Any] = {}
         samples = self.samples if self.samples is not None else 10000
         layout = getattr(getattr(env, "config", None), "layout", None)
@@ -157,7 +166,7 @@ class DistillConfig:
             n_samples=samples,
             max_depth=self.max_depth,
             criterion=self.criterion,
-            input_mode=self.inputs or ("obs" if self.legacy else DEFAULT_INPUTS),
+            input_mode=self.inputs or ("obs" if self.legacy or not recurrent else DEFAULT_INPUTS),
             n_heldout_episodes=self.heldout_episodes,
             seed=self.seed,
             legacy=self.legacy,
@@ -179,20 +188,21 @@ class DistillProgress:
     """mean return of this iteration's tree rollouts"""
 
 
-class ComaOracle:
-    """A COMA teacher as a VIPER oracle (:class:`eaa_cli.trees.viper.TeacherOracle`).
+class PolicyOracle:
+    """A teacher policy as a VIPER oracle (:class:`eaa_cli.trees.viper.TeacherOracle`).
 
-    ``query`` advances the actor's GRU by one step on ``obs`` and answers the greedy action over the
-    available actions and I(s) (the logit spread); with an ``rng`` it samples instead at the ε the
-    teacher had in training episode ``episode_idx`` (the original's data collection, legacy mode).
-    ``record`` feeds the executed actions back as the next step's last-action input.
+    ``query`` advances the policy by one step on ``obs`` (a COMA actor's GRU) and answers the
+    greedy action over the available actions and I(s) (the logit spread); with an ``rng`` it
+    samples instead — for COMA at the ε the teacher had in training episode ``episode_idx`` (the
+    original's data collection, legacy mode), for other policies from the plain softmax.
+    ``record`` feeds the executed actions back (COMA's next last-action input).
     """
 
-    def __init__(self, learner: ComaLearner) -> None:
+    def __init__(self, learner: StepPolicy) -> None:
         self.learner = learner
 
     def start_episode(self) -> None:
-        """Zero the GRU state and the last actions."""
+        """Reset the policy's per-episode state (COMA: zero the GRU state and last actions)."""
         self.learner.start_episode()
 
     def query(
@@ -209,13 +219,21 @@ class ComaOracle:
             actions = greedy_actions(logits, masks)
         else:
             # the original anneals ε at the start of each training episode, before acting
-            epsilon = epsilon_at(self.learner.config, episode_idx + 1)
+            epsilon = (
+                epsilon_at(self.learner.config, episode_idx + 1)
+                if isinstance(self.learner, ComaLearner)
+                else 0.0
+            )
             actions = sample_actions(logits, masks, epsilon, rng)
         return OracleAnswer(actions=actions, importance=importance(logits, masks))
 
     def record(self, actions: NDArray[np.int64]) -> None:
         """The executed actions of this step."""
         self.learner.record_actions(actions)
+
+
+ComaOracle = PolicyOracle
+"""The name this oracle had when COMA was the only teacher."""
 
 
 @dataclass(frozen=True)
@@ -334,7 +352,13 @@ def distill(
     started = time.perf_counter()
     loaded = load_teacher(store, teacher)
     env = loaded.make_env()
-    viper_config = config.viper_config(env)
+    recurrent = isinstance(loaded.learner, ComaLearner)
+    if config.legacy and not recurrent:
+        raise ConfigError(
+            f"legacy distillation reproduces the original USAR VIPER and needs a COMA teacher; "
+            f"teacher {loaded.manifest.id} is {type(loaded.learner).__name__}; drop --legacy"
+        )
+    viper_config = config.viper_config(env, recurrent=recurrent)
     with store.build(
         kind="tree",
         stage="distill",
@@ -364,7 +388,7 @@ def distill(
             result = viper(
                 viper_config,
                 env=env,
-                oracle=ComaOracle(loaded.learner),
+                oracle=PolicyOracle(loaded.learner),
                 agents=agents,
                 feature_names=env.feature_names,
                 action_names=env.action_names,
@@ -375,7 +399,7 @@ def distill(
             tree_returns = evaluate_policy(
                 env, result.policy, n_episodes=config.eval_episodes, seed=eval_seed
             )
-            teacher_returns = coma_evaluate(
+            teacher_returns = evaluate(
                 env, loaded.learner, n_episodes=config.eval_episodes, seed=eval_seed, greedy=True
             )
             # --- write the artefact

@@ -15,7 +15,7 @@ import numpy as np
 
 from eaa_cli.envs import make
 from eaa_cli.errors import ConfigError, WrongArtifactKindError
-from eaa_cli.learners.coma import evaluate as coma_evaluate
+from eaa_cli.learners.policy import evaluate as policy_evaluate
 from eaa_cli.seeding import child_seed, single_threaded
 from eaa_cli.stages.teachers import load_teacher
 from eaa_cli.store import ArtifactStore, Manifest
@@ -78,7 +78,7 @@ def _evaluate_teacher(
         (learner.obs_dim, learner.n_actions),
         env_id,
     )
-    returns = coma_evaluate(env, learner, n_episodes=n_episodes, seed=seed, greedy=True)
+    returns = policy_evaluate(env, learner, n_episodes=n_episodes, seed=seed, greedy=True)
     return teacher.manifest, env_id, returns
 
 

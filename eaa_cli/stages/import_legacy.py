@@ -17,7 +17,7 @@ import torch
 
 from eaa_cli.envs import make, spec
 from eaa_cli.errors import ConfigError
-from eaa_cli.learners.coma import ComaConfig, ComaLearner, evaluate
+from eaa_cli.learners.coma import ComaLearner, evaluate
 from eaa_cli.seeding import child_seed, single_threaded
 from eaa_cli.stages.teachers import write_teacher_files
 from eaa_cli.store import ArtifactStore, Manifest, file_sha256
@@ -113,7 +113,6 @@ def import_legacy_teacher(
                 env=env,
                 env_id=config.env,
                 env_overrides={},
-                coma=ComaConfig(),
             )
             returns = evaluate(
                 env,

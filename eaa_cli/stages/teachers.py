@@ -1,9 +1,14 @@
 """Teacher artefacts: how a trained (or imported) teacher is written to and read from the store.
 
 A ``teacher`` artefact holds ``policy.pt`` (torch state dicts of the learner's networks),
-``teacher.json`` (learner name, env id and config, dimensions, feature and action names) and, when
-trained here, the learning curve and the event log. Every payload is hash-checked by the store
-before it is loaded.
+``teacher.json`` (learner name and hyperparameters, env id and config, dimensions, feature and
+action names) and, when trained here, the learning curve and the event log. Every payload is
+hash-checked by the store before it is loaded.
+
+Which learner an env is trained with by default is decided here, by env family
+(:data:`DEFAULT_LEARNERS`: USAR → COMA, Pacman → PPO); a learner's hyperparameters are one config
+dataclass (:data:`LEARNER_CONFIGS`), and the config's type picks the learner in
+:func:`make_learner`.
 """
 
 from __future__ import annotations
@@ -15,12 +20,18 @@ from typing import Any
 
 import torch
 
-from eaa_cli.envs import make
+from eaa_cli.envs import make, spec
+from eaa_cli.errors import ConfigError
 from eaa_cli.learners.coma import ComaConfig, ComaLearner
+from eaa_cli.learners.ppo import PPOConfig, PPOLearner
 from eaa_cli.store import ArtifactStore, Manifest
 
 __all__ = [
+    "DEFAULT_LEARNERS",
+    "LEARNER_CONFIGS",
     "LoadedTeacher",
+    "default_learner",
+    "learner_name",
     "write_teacher_files",
     "load_teacher",
     "learner_from_info",
@@ -30,12 +41,38 @@ __all__ = [
 POLICY_FILE = "policy.pt"
 INFO_FILE = "teacher.json"
 
+DEFAULT_LEARNERS: dict[str, str] = {"usar": "coma", "pacman": "ppo"}
+"""The learner each env family is trained with (DESIGN.md §7)."""
+
+LEARNER_CONFIGS: dict[str, type] = {"coma": ComaConfig, "ppo": PPOConfig}
+"""Learner name → its hyperparameter dataclass."""
+
+
+def default_learner(env_id: str) -> str:
+    """The learner an env is trained with unless one is named (by its family)."""
+    family = spec(env_id).family
+    if family not in DEFAULT_LEARNERS:
+        raise ConfigError(
+            f"env {env_id!r} (family {family!r}) has no default learner; pass one of "
+            f"{', '.join(LEARNER_CONFIGS)}"
+        )
+    return DEFAULT_LEARNERS[family]
+
+
+def learner_name(config: Any) -> str:
+    """``"coma"`` or ``"ppo"`` for a learner config instance."""
+    for name, cls in LEARNER_CONFIGS.items():
+        if isinstance(config, cls):
+            return name
+    raise TypeError(f"not a learner config: {config!r}")
+
 
 @dataclass(frozen=True)
 class LoadedTeacher:
     """A teacher read back from the store: its learner (weights loaded), env id and manifest."""
 
-    learner: ComaLearner
+    learner: Any
+    """a :class:`ComaLearner` or :class:`PPOLearner`"""
     env_id: str
     env_overrides: dict[str, Any]
     manifest: Manifest
@@ -45,10 +82,12 @@ class LoadedTeacher:
         return make(self.env_id, **self.env_overrides)
 
 
-def make_learner(env, coma: ComaConfig, seed: int) -> ComaLearner:
-    """A fresh COMA learner sized for ``env``."""
+def make_learner(env, config: ComaConfig | PPOConfig, seed: int) -> ComaLearner | PPOLearner:
+    """A fresh learner sized for ``env``; the config's type picks COMA or PPO."""
+    if isinstance(config, PPOConfig):
+        return PPOLearner(env.obs_dim, env.n_actions, config, seed=seed)
     return ComaLearner(
-        coma,
+        config,
         obs_dim=env.obs_dim,
         state_dim=env.state_dim,
         n_actions=env.n_actions,
@@ -57,42 +96,51 @@ def make_learner(env, coma: ComaConfig, seed: int) -> ComaLearner:
     )
 
 
-def write_teacher_files(
-    out_dir: Path,
-    learner: ComaLearner,
-    *,
-    env,
-    env_id: str,
-    env_overrides: dict[str, Any],
-    coma: ComaConfig,
-) -> None:
-    """Write ``policy.pt`` and ``teacher.json`` for ``learner`` into a build directory."""
-    torch.save(learner.policy_state_dict(), out_dir / POLICY_FILE)
-    info = {
-        "learner": "coma",
-        "env": env_id,
-        "env_overrides": env_overrides,
-        "coma": asdict(coma),
+def learner_info(learner: ComaLearner | PPOLearner, env) -> dict[str, Any]:
+    """The description of a learner and its env that rebuilds it (see :func:`learner_from_info`)."""
+    name = learner_name(learner.config)
+    info: dict[str, Any] = {
+        "learner": name,
+        name: asdict(learner.config),
         "obs_dim": env.obs_dim,
-        "state_dim": env.state_dim,
         "n_actions": env.n_actions,
         "agents": list(env.possible_agents),
         "feature_names": list(env.feature_names),
         "action_names": list(env.action_names),
     }
+    if name == "coma":
+        info["state_dim"] = env.state_dim
+    return info
+
+
+def write_teacher_files(
+    out_dir: Path,
+    learner: ComaLearner | PPOLearner,
+    *,
+    env,
+    env_id: str,
+    env_overrides: dict[str, Any],
+) -> None:
+    """Write ``policy.pt`` and ``teacher.json`` for ``learner`` into a build directory."""
+    torch.save(learner.policy_state_dict(), out_dir / POLICY_FILE)
+    info = {"env": env_id, "env_overrides": env_overrides, **learner_info(learner, env)}
     (out_dir / INFO_FILE).write_text(json.dumps(info, indent=1, sort_keys=True))
 
 
-def learner_from_info(info: dict[str, Any], policy: dict[str, Any]) -> ComaLearner:
-    """A COMA learner rebuilt from a ``teacher.json``-style description and its ``policy.pt``."""
-    learner = ComaLearner(
-        ComaConfig(**info["coma"]),
-        obs_dim=info["obs_dim"],
-        state_dim=info["state_dim"],
-        n_actions=info["n_actions"],
-        n_agents=len(info["agents"]),
-        seed=0,
-    )
+def learner_from_info(info: dict[str, Any], policy: dict[str, Any]) -> ComaLearner | PPOLearner:
+    """A learner rebuilt from a ``teacher.json``-style description and its ``policy.pt``."""
+    name = info.get("learner", "coma")
+    if name == "ppo":
+        learner = PPOLearner(info["obs_dim"], info["n_actions"], PPOConfig(**info["ppo"]), seed=0)
+    else:
+        learner = ComaLearner(
+            ComaConfig(**info["coma"]),
+            obs_dim=info["obs_dim"],
+            state_dim=info["state_dim"],
+            n_actions=info["n_actions"],
+            n_agents=len(info["agents"]),
+            seed=0,
+        )
     learner.load_policy_state_dict(policy)
     return learner
 

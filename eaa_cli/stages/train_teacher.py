@@ -1,13 +1,19 @@
-"""Stage ``train-teacher``: train a COMA team from scratch and store it as a ``teacher`` artefact.
+"""Stage ``train-teacher``: train a teacher from scratch and store it as a ``teacher`` artefact.
+
+The learner is the env's (USAR: COMA, one update per episode, ``episodes`` long; Pacman: PPO on
+``n_envs`` games stepped at once, one update per 5,000 steps, ``iterations`` long; see
+``stages.teachers.DEFAULT_LEARNERS``).
 
 Reads: nothing but its config. Writes (kind ``teacher``): ``policy.pt``, ``teacher.json``,
-``curve.json`` (clean greedy evaluations: training episode -> mean/std return) and ``events.mcap``
-(``/episode`` per training episode, ``/eval`` per evaluation).
+``curve.json`` (clean greedy evaluations: training episode -> mean/std return; PPO points also
+carry the iteration and env steps) and ``events.mcap`` (``/episode`` per training episode,
+``/eval`` per evaluation).
 
-Training is resumable: every ``checkpoint_every`` episodes the learner state and the history so far
-are saved in the store's scratch directory for this artefact id; ``resume=True`` continues from
-there. Every episode draws from generators derived from (seed, episode index), so a resumed run
-ends with exactly the same artefact as an uninterrupted one.
+Training is resumable: every ``checkpoint_every`` episodes (COMA) or iterations (PPO) the learner
+state, the env state where episodes run across updates, and the history so far are saved in the
+store's scratch directory for this artefact id; ``resume=True`` continues from there. Every random
+draw derives from (seed, episode or iteration index), so a resumed run ends with exactly the same
+artefact as an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -15,6 +21,7 @@ from __future__ import annotations
 import json
 import logging
 import os
+import pickle
 import time
 from collections import deque
 from collections.abc import Callable
@@ -25,13 +32,14 @@ from typing import Any
 import numpy as np
 import torch
 
-from eaa_cli.envs import make, spec
+from eaa_cli.envs import make, make_vec, spec
 from eaa_cli.errors import ConfigError, check_int
 from eaa_cli.events import Episode, Eval, EventWriter
-from eaa_cli.learners import LEARNERS
+from eaa_cli.learners import LEARNERS, ppo
 from eaa_cli.learners.coma import ComaConfig, ComaLearner, run_episode
+from eaa_cli.learners.ppo import PPOConfig, PPOLearner
 from eaa_cli.seeding import child_seed, make_rng, single_threaded
-from eaa_cli.stages.teachers import make_learner, write_teacher_files
+from eaa_cli.stages.teachers import default_learner, make_learner, write_teacher_files
 from eaa_cli.store import ArtifactStore, Build, Manifest
 
 __all__ = ["TrainTeacherConfig", "TrainProgress", "train_teacher"]
@@ -49,32 +57,57 @@ class TrainTeacherConfig:
     """registered env id (`eaa envs list`)"""
     env_overrides: dict[str, Any] = field(default_factory=dict)
     """env config fields to override, e.g. {"n_rubble": 2}"""
-    learner: str = "coma"
-    """learner name; COMA is the paper's learner for USAR"""
+    learner: str | None = None
+    """learner name (coma, ppo); None = the env's (USAR: COMA, Pacman: PPO)"""
     episodes: int = 16000
-    """training episodes (paper: 16,000 for the USAR teachers)"""
+    """COMA: training episodes (paper: 16,000 for the USAR teachers)"""
+    iterations: int = 150
+    """PPO: training iterations of ``ppo.train_batch_size`` steps (paper: 150 × 5,000)"""
     seed: int = 0
     """the one seed every random draw derives from"""
-    eval_every: int = 200
-    """training episodes between clean greedy evaluations"""
+    eval_every: int | None = None
+    """episodes (COMA) or iterations (PPO) between clean greedy evaluations; None = 200 / 1"""
     eval_episodes: int = 50
     """episodes per evaluation (original: 50)"""
     coma: ComaConfig = field(default_factory=ComaConfig)
     """COMA hyperparameters (the original code's values)"""
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    """PPO hyperparameters (the original code's values; 50 games × 100 steps per batch)"""
 
     def __post_init__(self) -> None:
         spec(self.env)  # unknown env id -> UnknownNameError with "did you mean"
+        if self.learner is None:
+            object.__setattr__(self, "learner", default_learner(self.env))
         LEARNERS.get(self.learner)
-        for name in ("episodes", "eval_every", "eval_episodes"):
+        if self.eval_every is None:
+            object.__setattr__(self, "eval_every", 1 if self.learner == "ppo" else 200)
+        for name in ("episodes", "iterations", "eval_every", "eval_episodes"):
             check_int(name, getattr(self, name))
         if not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError(f"'seed' must be an int >= 0; got {self.seed!r}.")
 
     @property
+    def length(self) -> int:
+        """Training length in the learner's unit: episodes (COMA) or iterations (PPO)."""
+        return self.iterations if self.learner == "ppo" else self.episodes
+
+    @property
     def eval_points(self) -> list[int]:
-        """Training-episode counts at which the policy is evaluated (0, every k, and the end)."""
-        points = list(range(0, self.episodes, self.eval_every))
-        return points + [self.episodes]
+        """Episode (COMA) or iteration (PPO) counts at which the policy is evaluated (0, every
+        k, and the end)."""
+        assert self.eval_every is not None
+        points = list(range(0, self.length, self.eval_every))
+        return points + [self.length]
+
+    def to_dict(self) -> dict[str, Any]:
+        """The config as stored in the manifest: only the chosen learner's length and
+        hyperparameters."""
+        doc = asdict(self)
+        if self.learner == "ppo":
+            doc.pop("episodes"), doc.pop("coma")
+        else:
+            doc.pop("iterations"), doc.pop("ppo")
+        return doc
 
 
 @dataclass(frozen=True)
@@ -82,8 +115,11 @@ class TrainProgress:
     """What the training loop reports after each episode (the CLI's progress bar reads it)."""
 
     episode: int
+    """episodes (COMA) or iterations (PPO) done"""
     n_episodes: int
-    epsilon: float
+    """the training length in the same unit"""
+    epsilon: float | None
+    """COMA's exploration rate (None for PPO)"""
     recent_return: float
     eval_return: float | None
 
@@ -166,7 +202,7 @@ def train_teacher(
     with store.build(
         kind="teacher",
         stage="train-teacher",
-        config=asdict(config),
+        config=config.to_dict(),
         inputs=[],
         seed=config.seed,
         command=command or [],
@@ -175,7 +211,8 @@ def train_teacher(
         if build.reused:
             logger.info("teacher %s already built; reusing it", build.id)
         else:
-            _train(config, build, resume, checkpoint_every, progress)
+            train = _train_ppo if config.learner == "ppo" else _train
+            train(config, build, resume, checkpoint_every, progress)
             build.wall_time_s = time.perf_counter() - started
     manifest = build.manifest
     if name:
@@ -194,6 +231,7 @@ def _train(
     env = make(config.env, **config.env_overrides)
     eval_env = make(config.env, **config.env_overrides)
     learner = make_learner(env, config.coma, child_seed(config.seed, "learner"))
+    assert isinstance(learner, ComaLearner)
     checkpoint = build.scratch / CHECKPOINT_FILE
 
     # --- history so far: one record per training episode and per evaluation, in log order
@@ -266,18 +304,31 @@ def _train(
                 )
             )
 
-    # --- write the artefact
+    _write_artefact(config, build, learner, env, history, evals, clock, config.episodes)
+
+
+def _write_artefact(
+    config: TrainTeacherConfig,
+    build: Build,
+    learner: ComaLearner | PPOLearner,
+    env: Any,
+    history: list[dict[str, Any]],
+    evals: list[dict[str, Any]],
+    env_steps: int,
+    episodes: int,
+) -> None:
+    """The teacher's payloads (policy, description, curve, events) and metrics."""
     out = build.dir
     write_teacher_files(
-        out,
-        learner,
-        env=env,
-        env_id=config.env,
-        env_overrides=config.env_overrides,
-        coma=config.coma,
+        out, learner, env=env, env_id=config.env, env_overrides=config.env_overrides
     )
     curve = [
-        {"episode": r["episode"], "mean_return": r["mean_return"], "std_return": r["std_return"]}
+        {
+            "episode": r["episode"],
+            **{k: r[k] for k in ("iteration", "env_steps") if k in r},
+            "mean_return": r["mean_return"],
+            "std_return": r["std_return"],
+        }
         for r in evals
     ]
     (out / "curve.json").write_text(json.dumps(curve, indent=1))
@@ -289,12 +340,133 @@ def _train(
         "final_eval_mean": final["mean_return"],
         "final_eval_std": final["std_return"],
         "best_eval_mean": max(r["mean_return"] for r in evals),
-        "episodes": config.episodes,
-        "env_steps": clock,
+        "episodes": episodes,
+        "env_steps": env_steps,
     }
+    if config.learner == "ppo":
+        build.metrics["iterations"] = config.iterations
 
 
 def _checkpoint_state(
-    learner: ComaLearner, history: list[dict[str, Any]], episode: int, clock: int
+    learner: ComaLearner | PPOLearner, history: list[dict[str, Any]], episode: int, clock: int
 ) -> dict[str, Any]:
     return {"learner": learner.state_dict(), "history": history, "episode": episode, "clock": clock}
+
+
+ENV_STATE_FILE = "env-state.pkl"
+
+
+def _train_ppo(
+    config: TrainTeacherConfig,
+    build: Build,
+    resume: bool,
+    checkpoint_every: int,
+    progress: Callable[[TrainProgress], None] | None,
+) -> None:
+    """PPO, CleanRL-style: collect ``n_envs`` × ``rollout_fragment_length`` steps, GAE, update.
+
+    Games run on across iterations (RLlib's ``truncate_episodes``); every finished game episode
+    is one ``/episode`` event (indexed in the order they finish) carrying its iteration's update
+    statistics.
+    """
+    cfg = config.ppo
+    env = make(config.env, **config.env_overrides)
+    vec = make_vec(config.env, cfg.n_envs, **config.env_overrides)
+    eval_vec = make_vec(config.env, config.eval_episodes, **config.env_overrides)
+    learner = make_learner(env, cfg, child_seed(config.seed, "learner"))
+    assert isinstance(learner, PPOLearner)
+    buffer = ppo.RolloutBuffer.for_learner(learner)
+    seeds = ppo.EpisodeSeeds(child_seed(config.seed, "train-env"), cfg.n_envs)
+    obs = vec.reset(seeds.initial())
+    checkpoint = build.scratch / CHECKPOINT_FILE
+    env_state = build.scratch / ENV_STATE_FILE
+
+    history: list[dict[str, Any]] = []
+    start, clock, n_episodes = 0, 0, 0
+    if checkpoint.exists():
+        if resume:
+            state = torch.load(checkpoint, weights_only=True, map_location="cpu")
+            learner.load_state_dict(state["learner"])
+            history, start, clock = state["history"], state["episode"], state["clock"]
+            n_episodes = state["n_episodes"]
+            with env_state.open("rb") as fh:
+                vec, seeds, obs = pickle.load(fh)  # noqa: S301 - our own scratch file
+            logger.info("resuming teacher %s at iteration %d", build.id, start)
+        else:
+            logger.warning("ignoring the checkpoint of %s; pass --resume to continue it", build.id)
+    evals = [r for r in history if r["type"] == "eval"]
+    eval_points = set(config.eval_points)
+    recent = deque((r["return"] for r in history if r["type"] == "episode"), maxlen=100)
+
+    def add_eval(iteration: int) -> None:
+        stats = ppo.greedy_episodes(
+            eval_vec,
+            learner,
+            n_episodes=config.eval_episodes,
+            seed=child_seed(config.seed, "eval", iteration),
+        )
+        history.append(
+            {
+                "type": "eval",
+                "episode": n_episodes,
+                "iteration": iteration,
+                "env_steps": clock,
+                "mean_return": float(np.mean(stats.returns)),
+                "std_return": float(np.std(stats.returns)),
+                "mean_length": float(np.mean(stats.lengths)),
+                "returns": [float(r) for r in stats.returns],
+                "clock": clock,
+            }
+        )
+        evals.append(history[-1])
+
+    if start == 0 and not evals:
+        add_eval(0)
+    for iteration in range(start, config.iterations):
+        # --- rollout, GAE with the bootstrap value at the fragment end, one update
+        obs, finished = ppo.collect(
+            vec, learner, buffer, obs, make_rng(config.seed, "train-act", iteration), seeds=seeds
+        )
+        _, last_values = learner.policy(obs)
+        buffer.compute_returns(last_values)
+        stats = learner.update(buffer.batch())
+        clock += buffer.n_steps * buffer.n_envs
+        for ep_return, length in zip(finished.returns, finished.lengths, strict=True):
+            history.append(
+                {
+                    "type": "episode",
+                    "episode": n_episodes,
+                    "return": float(ep_return),
+                    "length": int(length),
+                    "epsilon": None,
+                    "terminated": bool(length < env.config.episode_limit),
+                    "stats": {k: float(v) for k, v in sorted(stats.items())},
+                    "clock": clock,
+                }
+            )
+            n_episodes += 1
+            recent.append(float(ep_return))
+        done = iteration + 1
+        eval_return = None
+        if done in eval_points:
+            add_eval(done)
+            eval_return = evals[-1]["mean_return"]
+        if done % checkpoint_every == 0 and done < config.iterations:
+            with env_state.with_suffix(".tmp").open("wb") as fh:
+                pickle.dump((vec, seeds, obs), fh, protocol=4)
+            os.replace(env_state.with_suffix(".tmp"), env_state)
+            _save_checkpoint(
+                checkpoint,
+                {**_checkpoint_state(learner, history, done, clock), "n_episodes": n_episodes},
+            )
+        if progress is not None:
+            progress(
+                TrainProgress(
+                    episode=done,
+                    n_episodes=config.iterations,
+                    epsilon=None,
+                    recent_return=float(np.mean(recent)) if recent else float("nan"),
+                    eval_return=eval_return,
+                )
+            )
+    _write_artefact(config, build, learner, env, history, evals, clock, n_episodes)

@@ -1,0 +1,1285 @@
+"""PPO, proximal policy optimisation with RLlib's loss, as the EAA authors trained Pacman with it.
+
+Paper: J. Schulman, F. Wolski, P. Dhariwal, A. Radford, O. Klimov, "Proximal Policy Optimization
+Algorithms", arXiv 1707.06347, 2017; GAE from J. Schulman et al., "High-Dimensional Continuous
+Control Using Generalized Advantage Estimation", ICLR 2016. Reference implementation: the EAA
+release (``sophieyueguo/explainable_action_advising@a933b8c``: ``pacman/config.py``,
+``pacman/model.py``) on RLlib 2.x's old-API-stack PPO (``rllib/algorithms/ppo/ppo_torch_policy.py``,
+``ppo.py``, ``evaluation/postprocessing.py``, ``execution/train_ops.py``), described in
+``spec/pacman_hfo_original.md`` §1.5, §1.6 and §1.8. The module reads top to bottom: config → pure
+helpers (GAE, sampling, importance, the loss, the KL rule) → network → learner → rollout
+(``collect``, ``evaluate_greedy``, ``train``), CleanRL-style.
+
+Model (``PacmanActorCritic``, spec §1.5)
+----------------------------------------
+- Shared trunk ``fc1`` Linear(obs→256) → ReLU → ``fc2`` Linear(256→256) → ReLU → Dropout(0.5);
+  actor head ``actor`` Linear(256→n_actions) gives logits, value head ``value`` Linear(256→1).
+- PyTorch's default Linear init: the original passes RLlib's ``normc_initializer`` factory itself
+  as the initializer, which initialises nothing (spec §1.5, reproduced on purpose).
+- Dropout is on in SGD (train mode) and off for acting, for the value estimates of the rollout and
+  for a loaded teacher (eval mode), as RLlib's TorchPolicy switches the model.
+
+Loss (RLlib 2.x ``PPOTorchPolicy.loss``), per minibatch, means over its rows
+---------------------------------------------------------------------------
+``r = exp(log π(a|s) − logp_old)``; ``L = mean(−min(A·r, A·clip(r, 1 ± clip_param))
++ vf_loss_coeff·min((V(s) − V_target)², vf_clip_param) − entropy_coeff·H[π(·|s)])
++ kl_coeff·mean KL(π_old ‖ π)``. ``π_old`` is the rollout's distribution (its logits are stored),
+``V_target = A_GAE + V_old`` (``Postprocessing.VALUE_TARGETS``), and the advantages are
+standardised once over the whole train batch (``standardize_fields(["advantages"])``:
+``(A − mean) / max(1e-4, std)``). Adam (lr 5e-4, torch's other defaults), no gradient clipping.
+After each update (one train batch, ``num_sgd_iter`` epochs of ``sgd_minibatch_size`` rows) the
+KL coefficient adapts to the mean KL of all its minibatch steps (``update_kl``): ×1.5 if
+KL > 2·kl_target, ×0.5 if KL < 0.5·kl_target.
+
+Original details kept on purpose
+--------------------------------
+1. The squared value error is clamped at ``vf_clip_param`` = 10 (RLlib 2.x), with raw Pacman
+   rewards of ±500: most value errors are clipped, so the critic learns slowly. That is the
+   original's behaviour (``clip_rewards=False``).
+2. Hitting the horizon is ``done`` without a bootstrap (RLlib's old API): ``bootstrap_truncated``
+   defaults to False; True bootstraps a truncated step from V(final obs).
+3. The KL term compares the stored eval-mode logits with the train-mode (dropout) logits, so it
+   is > 0 from the first minibatch on, as in the original.
+4. The rollout's value estimates and log-probs come from the eval-mode network, like RLlib's.
+
+Deviations
+----------
+1. Rollouts step ``n_envs`` games in parallel for ``rollout_fragment_length`` steps (50 × 100 =
+   the train batch of 5000). The original ran 1 worker with 1 env and gathered 50 fragments of
+   100 steps in sequence; the fragment-end bootstraps and the batch size are the same, but a batch
+   spans 50 games instead of ~5000 consecutive steps of one.
+2. Each epoch shuffles the whole batch into minibatches (CleanRL, baselines ``ppo2``). RLlib's
+   multi-GPU path cuts the loaded batch into fixed slices and permutes only their order, with the
+   global ``np.random``.
+3. Everything is seeded: network init through ``seeding.torch_init_seed(seed, "ppo")``, each
+   update's minibatch order and dropout masks from generators derived from (seed, update index),
+   action sampling from the ``rng`` the caller passes. The original seeds nothing.
+4. ``train_on`` = "executed" (default) trains an advised student on the action it executed (the
+   paper's Alg. 1, DESIGN §5.1); "sampled" keeps what the original's buffer held, the student's
+   own sampled action and its log-prob while the env executed the advice (spec §1.8).
+5. Acting runs a numpy forward pass on a copy of the weights refreshed after every weight change
+   (≈10 µs per step instead of ≈60 µs through torch); a test checks it against the torch module.
+6. Masks: the paper's Pacman has none (all ones). A 0 in ``masks`` excludes that action from
+   sampling, the argmax and the importance; the loss itself is over all actions.
+
+Callers pin torch (and BLAS) to one thread, as the stages do with ``seeding.single_threaded``:
+the minibatches are small, and on a busy 2-core machine two torch threads made the toy-size
+updates ~7x slower. One default update (200 SGD steps of 500 rows) takes ≈1.4-2.6 s on one core
+(``benchmarks/bench_ppo.py``).
+"""
+
+from __future__ import annotations
+
+import copy
+import logging
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any, Literal, Protocol
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from numpy.typing import NDArray
+from torch import nn
+
+from eaa_cli.errors import ConfigError, check_int
+from eaa_cli.seeding import child_seed, make_rng, torch_generator, torch_init_seed
+
+__all__ = [
+    "PPOConfig",
+    "gae",
+    "log_softmax",
+    "sample_actions",
+    "greedy_actions",
+    "importance",
+    "ppo_loss",
+    "adapt_kl_coeff",
+    "PacmanActorCritic",
+    "PPOBatch",
+    "RolloutBuffer",
+    "PPOLearner",
+    "VecEnv",
+    "EpisodeSeeds",
+    "EpisodeStats",
+    "collect",
+    "evaluate_greedy",
+    "greedy_episodes",
+    "OnlineRollout",
+    "train",
+]
+
+logger = logging.getLogger(__name__)
+
+STATE_FORMAT = "eaa.ppo.v1"
+ADV_STD_MIN = 1e-4  # RLlib ``standardized``: (x − mean) / max(1e-4, std)
+
+
+# --------------------------------------------------------------------------------------------------
+# Config
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class PPOConfig:
+    """PPO hyperparameters; defaults = the original's RLlib config (``config.py``, spec §1.5).
+
+    Each field names its RLlib key. ``n_envs × rollout_fragment_length`` must equal
+    ``train_batch_size``.
+    """
+
+    lr: float = 5e-4
+    """Adam learning rate (RLlib ``lr``; original 5e-4)"""
+    gamma: float = 0.99
+    """discount factor γ (RLlib ``gamma``, its default 0.99)"""
+    gae_lambda: float = 0.8
+    """GAE λ (RLlib ``lambda``; original 0.8)"""
+    clip_param: float = 0.2
+    """surrogate clip ε: the ratio is clipped to [1 − ε, 1 + ε] (RLlib ``clip_param``; 0.2)"""
+    vf_clip_param: float = 10.0
+    """the SQUARED value error is clamped to ≤ this (RLlib 2.x ``vf_clip_param``; 10)"""
+    vf_loss_coeff: float = 0.5
+    """weight of the value loss (RLlib ``vf_loss_coeff``; original 0.5)"""
+    entropy_coeff: float = 0.01
+    """weight of the entropy bonus (RLlib ``entropy_coeff``; original 0.01)"""
+    kl_coeff: float = 0.5
+    """initial weight of the KL(old ‖ new) penalty, adapted per update (RLlib ``kl_coeff``)"""
+    kl_target: float = 0.01
+    """KL target of the adaptive rule: ×1.5 above 2·target, ×0.5 below target/2 (RLlib default)"""
+    train_batch_size: int = 5000
+    """env steps per update (RLlib ``train_batch_size``; original 5000)"""
+    sgd_minibatch_size: int = 500
+    """rows per SGD step (RLlib ``sgd_minibatch_size``; original 500)"""
+    num_sgd_iter: int = 20
+    """epochs over the train batch per update (RLlib ``num_sgd_iter``; original 20)"""
+    hidden: int = 256
+    """width of both shared hidden layers (the original's custom model: 256)"""
+    dropout: float = 0.5
+    """dropout probability after the shared layers, in SGD only (the original's model: 0.5)"""
+    grad_clip: float | None = None
+    """max global gradient norm, None = no clipping (RLlib ``grad_clip``, PPO default None)"""
+    n_envs: int = 50
+    """games stepped in parallel per rollout (RLlib ``num_envs_per_worker``; original: 1 env)"""
+    rollout_fragment_length: int = 100
+    """steps per game per rollout (RLlib ``rollout_fragment_length``; original 100)"""
+    bootstrap_truncated: bool = False
+    """bootstrap a truncated step from V(final obs); False = RLlib old API (done, no bootstrap)"""
+    train_on: Literal["sampled", "executed"] = "executed"
+    """what an advised student's buffer records: "executed" (Alg. 1) or "sampled" (original)"""
+
+    def __post_init__(self) -> None:
+        for name in ("lr", "clip_param", "vf_clip_param", "kl_target"):
+            value = getattr(self, name)
+            if not _is_real(value) or not value > 0:
+                raise ConfigError(f"'{name}' must be a float > 0; got {value!r}.")
+        for name in ("vf_loss_coeff", "entropy_coeff", "kl_coeff"):
+            value = getattr(self, name)
+            if not _is_real(value) or not value >= 0:
+                raise ConfigError(f"'{name}' must be a float >= 0; got {value!r}.")
+        for name in ("gamma", "gae_lambda"):
+            value = getattr(self, name)
+            if not _is_real(value) or not 0.0 <= value <= 1.0:
+                raise ConfigError(f"'{name}' must be a float in [0, 1]; got {value!r}.")
+        if not _is_real(self.dropout) or not 0.0 <= self.dropout < 1.0:
+            raise ConfigError(f"'dropout' must be a float in [0, 1); got {self.dropout!r}.")
+        if self.grad_clip is not None and (not _is_real(self.grad_clip) or not self.grad_clip > 0):
+            raise ConfigError(f"'grad_clip' must be a float > 0 or None; got {self.grad_clip!r}.")
+        for name in (
+            "train_batch_size",
+            "sgd_minibatch_size",
+            "num_sgd_iter",
+            "hidden",
+            "n_envs",
+            "rollout_fragment_length",
+        ):
+            check_int(name, getattr(self, name))
+        if not isinstance(self.bootstrap_truncated, bool):
+            raise ConfigError(
+                f"'bootstrap_truncated' must be a bool; got {self.bootstrap_truncated!r}."
+            )
+        if self.train_on not in ("sampled", "executed"):
+            raise ConfigError(
+                f"'train_on' must be one of 'executed', 'sampled'; got {self.train_on!r}."
+            )
+        if self.n_envs * self.rollout_fragment_length != self.train_batch_size:
+            raise ConfigError(
+                f"'train_batch_size' must equal n_envs × rollout_fragment_length "
+                f"({self.n_envs} × {self.rollout_fragment_length} = "
+                f"{self.n_envs * self.rollout_fragment_length}); got {self.train_batch_size!r}."
+            )
+        if self.sgd_minibatch_size > self.train_batch_size:
+            raise ConfigError(
+                f"'sgd_minibatch_size' must be an int <= train_batch_size "
+                f"({self.train_batch_size}); got {self.sgd_minibatch_size!r}."
+            )
+
+
+def _is_real(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+# --------------------------------------------------------------------------------------------------
+# Pure helpers
+# --------------------------------------------------------------------------------------------------
+
+
+def gae(
+    rewards: NDArray,
+    values: NDArray,
+    terminated: NDArray,
+    truncated: NDArray,
+    last_values: NDArray,
+    *,
+    gamma: float,
+    gae_lambda: float,
+    final_values: NDArray | None = None,
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """GAE(λ) advantages and value targets of a ``(T, N)`` rollout (RLlib ``compute_advantages``).
+
+    ``δ_t = r_t + γ·V_next − V(s_t)`` and ``A_t = δ_t + γλ·(1 − done_t)·A_{t+1}``, where
+    ``V_next`` is 0 after a terminated step; after a truncated one it is ``final_values[t]``
+    (V of the final observation) if given, else 0 (RLlib's old API: no bootstrap); at the
+    fragment's last step it is ``last_values``; otherwise ``V(s_{t+1})``. A step that is both
+    terminated and truncated counts as terminated. Targets are ``A + V`` (RLlib's value targets).
+
+    Parameters
+    ----------
+    rewards, values : (T, N) rewards r_t and rollout values V(s_t)
+    terminated, truncated : (T, N) bool episode ends at step t
+    last_values : (N,) V of the observation after the last step (the fragment-end bootstrap)
+    final_values : (T, N) V of the final observation of truncated steps, or None (no bootstrap)
+
+    Returns
+    -------
+    advantages, value_targets : (T, N) float32, computed in float64.
+    """
+    r = np.asarray(rewards, dtype=np.float64)
+    v = np.asarray(values, dtype=np.float64)
+    term = np.asarray(terminated, dtype=bool)
+    done = term | np.asarray(truncated, dtype=bool)
+    assert r.ndim == 2 and r.shape == v.shape == done.shape, "rollout arrays must be (T, N)"
+    boot = np.empty_like(v)  # V_next before the done handling
+    boot[:-1] = v[1:]
+    boot[-1] = np.asarray(last_values, dtype=np.float64)
+    cut = np.zeros_like(v)
+    if final_values is not None:
+        cut = np.asarray(final_values, dtype=np.float64)
+    boot = np.where(term, 0.0, np.where(done, cut, boot))
+    delta = r + gamma * boot - v
+    carry = gamma * gae_lambda * (~done)
+    adv = np.empty_like(v)
+    acc = np.zeros(v.shape[1])
+    for t in range(v.shape[0] - 1, -1, -1):
+        acc = delta[t] + carry[t] * acc
+        adv[t] = acc
+    return adv.astype(np.float32), (adv + v).astype(np.float32)
+
+
+def log_softmax(logits: NDArray) -> NDArray[np.float64]:
+    """Row-wise log-softmax in float64, ``(B, A) -> (B, A)``."""
+    z = np.asarray(logits, dtype=np.float64)
+    z = z - z.max(axis=-1, keepdims=True)
+    return z - np.log(np.exp(z).sum(axis=-1, keepdims=True))
+
+
+def sample_actions(
+    logits: NDArray, masks: NDArray | None, rng: np.random.Generator
+) -> NDArray[np.int64]:
+    """One action per row from softmax(logits) over the available actions, by inverse CDF.
+
+    Draws exactly one ``rng.random()`` per row. Unavailable actions (mask 0) have probability 0:
+    their logits are dropped before the softmax, so no log of a masked probability is taken.
+
+    Parameters
+    ----------
+    logits : (B, A) actor logits
+    masks : (B, A) availability, 1 = available (None = all available)
+    """
+    z = np.array(logits, dtype=np.float64)
+    if masks is not None:
+        z[np.asarray(masks) <= 0] = -np.inf
+    z -= z.max(axis=1, keepdims=True)
+    cdf = np.cumsum(np.exp(z), axis=1)
+    u = rng.random(z.shape[0])
+    u *= cdf[:, -1]
+    # the first action whose cumulative mass exceeds u; masked actions add no mass, so are skipped
+    actions = np.count_nonzero(cdf <= u[:, None], axis=1)
+    over = actions >= z.shape[1]  # u·total rounded up to total (probability ~2^-53)
+    if over.any():
+        actions[over] = z.shape[1] - 1 - np.isfinite(z[over, ::-1]).argmax(axis=1)
+    return actions.astype(np.int64)
+
+
+def greedy_actions(logits: NDArray, masks: NDArray | None) -> NDArray[np.int64]:
+    """Argmax of the logits over the available actions; ties go to the lowest index."""
+    z = np.asarray(logits)
+    if masks is not None:
+        z = np.where(np.asarray(masks) > 0, z, -np.inf)
+    return z.argmax(axis=-1).astype(np.int64)
+
+
+def importance(logits: NDArray, masks: NDArray | None = None) -> NDArray[np.float64]:
+    """State importance I(s) = max_a log π(a|s) − min_a log π(a|s) over the available actions.
+
+    The original's PPO importance (spec §1.5); it equals max logit − min logit, because
+    log-softmax only shifts the logits. 0 when a single action is available.
+
+    Parameters
+    ----------
+    logits : (B, A) actor logits
+    masks : (B, A) availability, 1 = available (None = all available)
+
+    Returns
+    -------
+    (B,) float64.
+    """
+    z = np.asarray(logits, dtype=np.float64)
+    if masks is None:
+        return z.max(axis=-1) - z.min(axis=-1)
+    avail = np.asarray(masks) > 0
+    return np.where(avail, z, -np.inf).max(axis=-1) - np.where(avail, z, np.inf).min(axis=-1)
+
+
+def ppo_loss(
+    logits: torch.Tensor,
+    values: torch.Tensor,
+    *,
+    actions: torch.Tensor,
+    old_logp: torch.Tensor,
+    old_logits: torch.Tensor,
+    advantages: torch.Tensor,
+    value_targets: torch.Tensor,
+    kl_coeff: float,
+    config: PPOConfig,
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """RLlib 2.x's PPO loss of one minibatch (``PPOTorchPolicy.loss``; see the module docstring).
+
+    Parameters
+    ----------
+    logits, values : (B, A), (B,) the current (train-mode) network outputs
+    actions, old_logp : (B,) the buffer's actions and their log-probs under the rollout policy
+    old_logits : (B, A) the rollout policy's logits (for KL(old ‖ new))
+    advantages : (B,) advantages, already standardised over the train batch
+    value_targets : (B,) GAE value targets
+
+    Returns
+    -------
+    total loss (scalar tensor) and its detached parts ``policy_loss`` (mean −surrogate),
+    ``vf_loss`` (mean clamped squared error), ``entropy`` and ``kl`` (means over the rows).
+    """
+    logp_all = torch.log_softmax(logits, dim=-1)
+    logp = logp_all.gather(1, actions[:, None]).squeeze(1)
+    ratio = torch.exp(logp - old_logp)
+    surrogate = torch.min(
+        advantages * ratio,
+        advantages * torch.clamp(ratio, 1.0 - config.clip_param, 1.0 + config.clip_param),
+    )
+    old_logp_all = torch.log_softmax(old_logits, dim=-1)
+    mean_kl = (old_logp_all.exp() * (old_logp_all - logp_all)).sum(dim=-1).mean()
+    entropy = -(logp_all.exp() * logp_all).sum(dim=-1)
+    vf_loss = torch.clamp((values - value_targets) ** 2, 0.0, config.vf_clip_param)
+    total = torch.mean(-surrogate + config.vf_loss_coeff * vf_loss - config.entropy_coeff * entropy)
+    if kl_coeff > 0.0:  # RLlib adds the term only while the coefficient is positive
+        total = total + kl_coeff * mean_kl
+    parts = {
+        "policy_loss": -surrogate.mean().detach(),
+        "vf_loss": vf_loss.mean().detach(),
+        "entropy": entropy.mean().detach(),
+        "kl": mean_kl.detach(),
+    }
+    return total, parts
+
+
+def adapt_kl_coeff(kl_coeff: float, kl: float, kl_target: float) -> float:
+    """RLlib's adaptive KL rule (``KLCoeffMixin.update_kl``), applied after each update.
+
+    ×1.5 if ``kl > 2·kl_target``, ×0.5 if ``kl < 0.5·kl_target``, else unchanged.
+    """
+    if kl > 2.0 * kl_target:
+        return kl_coeff * 1.5
+    if kl < 0.5 * kl_target:
+        return kl_coeff * 0.5
+    return kl_coeff
+
+
+# --------------------------------------------------------------------------------------------------
+# Network
+# --------------------------------------------------------------------------------------------------
+
+
+class PacmanActorCritic(nn.Module):
+    """The original's actor-critic: shared 2×256 ReLU trunk + dropout, logits and value heads.
+
+    In train mode the dropout mask is drawn from the ``generator`` passed to :meth:`forward`
+    (torch's ``nn.Dropout`` would draw from the global generator); in eval mode there is none.
+    """
+
+    def __init__(
+        self, obs_dim: int, n_actions: int, hidden: int = 256, dropout: float = 0.5
+    ) -> None:
+        super().__init__()
+        self.fc1 = nn.Linear(obs_dim, hidden)
+        self.fc2 = nn.Linear(hidden, hidden)
+        self.dropout = nn.Dropout(dropout)
+        self.actor = nn.Linear(hidden, n_actions)
+        self.value = nn.Linear(hidden, 1)
+
+    def forward(
+        self, obs: torch.Tensor, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(B, obs_dim) -> (logits (B, n_actions), values (B,))``."""
+        h = F.relu(self.fc2(F.relu(self.fc1(obs))))
+        p = self.dropout.p
+        if self.training and p > 0.0:
+            assert generator is not None, "train-mode forward needs a torch.Generator for dropout"
+            # keep each unit with probability 1 − p (uniforms: ~4× faster than bernoulli_)
+            keep = torch.rand(h.shape, generator=generator, dtype=h.dtype) >= p
+            h = h * keep * (1.0 / (1.0 - p))
+        return self.actor(h), self.value(h).squeeze(-1)
+
+
+# --------------------------------------------------------------------------------------------------
+# Rollout storage
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class PPOBatch:
+    """A flattened train batch (``b_`` arrays of CleanRL), input of :meth:`PPOLearner.update`.
+
+    Attributes
+    ----------
+    obs : (B, obs_dim) float32 observations
+    actions : (B,) int64 actions the loss is taken on (executed or sampled, ``train_on``)
+    logp : (B,) float32 log π_old(action | obs) under the rollout policy
+    logits : (B, n_actions) float32 rollout-policy logits (for KL(old ‖ new))
+    values : (B,) float32 rollout value estimates V_old(obs)
+    advantages : (B,) float32 GAE advantages (not standardised; the update does that)
+    value_targets : (B,) float32 GAE value targets
+    """
+
+    obs: NDArray[np.float32]
+    actions: NDArray[np.int64]
+    logp: NDArray[np.float32]
+    logits: NDArray[np.float32]
+    values: NDArray[np.float32]
+    advantages: NDArray[np.float32]
+    value_targets: NDArray[np.float32]
+
+    def __len__(self) -> int:
+        return int(self.actions.shape[0])
+
+
+class RolloutBuffer:
+    """Preallocated ``(n_steps, n_envs)`` rollout storage with GAE, CleanRL-style.
+
+    Fill it with one :meth:`add` per env step, then :meth:`compute_returns` and :meth:`batch`;
+    :meth:`clear` starts the next rollout. :meth:`for_learner` sizes it from a learner's config.
+
+    Parameters
+    ----------
+    n_steps, n_envs, obs_dim, n_actions : sizes (Pacman: 100, 50, 13, 4)
+    gamma, gae_lambda : GAE parameters
+    bootstrap_truncated : bootstrap truncated steps from the ``final_values`` given to :meth:`add`
+    """
+
+    def __init__(
+        self,
+        n_steps: int,
+        n_envs: int,
+        obs_dim: int,
+        *,
+        n_actions: int = 4,
+        gamma: float = 0.99,
+        gae_lambda: float = 0.8,
+        bootstrap_truncated: bool = False,
+    ) -> None:
+        for name, value in (
+            ("n_steps", n_steps),
+            ("n_envs", n_envs),
+            ("obs_dim", obs_dim),
+            ("n_actions", n_actions),
+        ):
+            check_int(name, value)
+        self.n_steps, self.n_envs = int(n_steps), int(n_envs)
+        self.gamma, self.gae_lambda = float(gamma), float(gae_lambda)
+        self.bootstrap_truncated = bool(bootstrap_truncated)
+        shape = (self.n_steps, self.n_envs)
+        self.obs = np.zeros((*shape, obs_dim), dtype=np.float32)
+        self.actions = np.zeros(shape, dtype=np.int64)
+        self.logp = np.zeros(shape, dtype=np.float32)
+        self.logits = np.zeros((*shape, n_actions), dtype=np.float32)
+        self.values = np.zeros(shape, dtype=np.float32)
+        self.rewards = np.zeros(shape, dtype=np.float32)
+        self.terminated = np.zeros(shape, dtype=bool)
+        self.truncated = np.zeros(shape, dtype=bool)
+        self.final_values = np.zeros(shape, dtype=np.float32)
+        self.advantages = np.zeros(shape, dtype=np.float32)
+        self.value_targets = np.zeros(shape, dtype=np.float32)
+        self.pos = 0
+        self._has_returns = False
+
+    @classmethod
+    def for_learner(cls, learner: PPOLearner, n_envs: int | None = None) -> RolloutBuffer:
+        """A ``rollout_fragment_length × n_envs`` buffer with the learner's GAE settings."""
+        cfg = learner.config
+        return cls(
+            cfg.rollout_fragment_length,
+            cfg.n_envs if n_envs is None else n_envs,
+            learner.obs_dim,
+            n_actions=learner.n_actions,
+            gamma=cfg.gamma,
+            gae_lambda=cfg.gae_lambda,
+            bootstrap_truncated=cfg.bootstrap_truncated,
+        )
+
+    @property
+    def full(self) -> bool:
+        """True once ``n_steps`` steps were added."""
+        return self.pos == self.n_steps
+
+    def clear(self) -> None:
+        """Forget the stored steps (the arrays are overwritten by the next rollout)."""
+        self.pos = 0
+        self._has_returns = False
+
+    def add(
+        self,
+        obs: NDArray,
+        actions: NDArray,
+        logp: NDArray,
+        values: NDArray,
+        rewards: NDArray,
+        terminated: NDArray,
+        truncated: NDArray,
+        *,
+        logits: NDArray,
+        final_values: NDArray | None = None,
+    ) -> None:
+        """Store one step of every env.
+
+        Parameters
+        ----------
+        obs : (N, obs_dim) observations the actions were chosen on
+        actions, logp : (N,) recorded actions and their rollout log-probs
+        values : (N,) rollout values V(obs)
+        rewards : (N,) rewards of the step
+        terminated, truncated : (N,) bool episode ends at this step
+        logits : (N, n_actions) rollout-policy logits
+        final_values : (N,) V(final obs) where truncated (needed when ``bootstrap_truncated``)
+        """
+        assert not self.full, "the rollout buffer is full; call clear() first"
+        t = self.pos
+        self.obs[t] = obs
+        self.actions[t] = actions
+        self.logp[t] = logp
+        self.logits[t] = logits
+        self.values[t] = values
+        self.rewards[t] = rewards
+        self.terminated[t] = terminated
+        self.truncated[t] = truncated
+        if final_values is None:
+            assert not (self.bootstrap_truncated and np.any(truncated)), (
+                f"[{t}] bootstrap_truncated needs final_values for truncated steps"
+            )
+            self.final_values[t] = 0.0
+        else:
+            self.final_values[t] = final_values
+        self.pos = t + 1
+        self._has_returns = False
+
+    def compute_returns(
+        self, last_values: NDArray
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """GAE advantages and value targets of the full buffer (see :func:`gae`).
+
+        ``last_values`` : (N,) V of the observation after the last step. Returns and stores
+        ``(advantages, value_targets)``, each (n_steps, n_envs).
+        """
+        assert self.full, f"compute_returns() needs a full buffer; it has {self.pos} steps"
+        self.advantages[:], self.value_targets[:] = gae(
+            self.rewards,
+            self.values,
+            self.terminated,
+            self.truncated,
+            last_values,
+            gamma=self.gamma,
+            gae_lambda=self.gae_lambda,
+            final_values=self.final_values if self.bootstrap_truncated else None,
+        )
+        self._has_returns = True
+        return self.advantages, self.value_targets
+
+    def batch(self) -> PPOBatch:
+        """The buffer flattened time-major (row ``t·n_envs + env``), copied into a batch."""
+        assert self._has_returns, "call compute_returns() before batch()"
+        n = self.n_steps * self.n_envs
+        return PPOBatch(
+            obs=self.obs.reshape(n, -1).copy(),
+            actions=self.actions.reshape(n).copy(),
+            logp=self.logp.reshape(n).copy(),
+            logits=self.logits.reshape(n, -1).copy(),
+            values=self.values.reshape(n).copy(),
+            advantages=self.advantages.reshape(n).copy(),
+            value_targets=self.value_targets.reshape(n).copy(),
+        )
+
+
+# --------------------------------------------------------------------------------------------------
+# Learner
+# --------------------------------------------------------------------------------------------------
+
+
+class PPOLearner:
+    """A PPO agent: :class:`PacmanActorCritic`, Adam, the adaptive KL coefficient, the counters.
+
+    Acting (:meth:`policy`, :meth:`act`) runs a numpy forward pass in eval mode; :meth:`update`
+    runs RLlib's SGD on one train batch. The torch module ``model`` always holds the current
+    weights; change them only through this class (``update``, ``load_state_dict``,
+    ``load_policy_state_dict``) so the numpy copy is refreshed.
+
+    Parameters
+    ----------
+    obs_dim, n_actions : env sizes (Pacman: 13, 4)
+    config : hyperparameters (default :class:`PPOConfig`)
+    seed : seeds the init (``torch_init_seed(seed, "ppo")``) and every update's shuffles and
+        dropout masks (with the update index)
+    """
+
+    n_agents = 1
+    recurrent = False
+    """acting reads the observation only (a teacher need not see every step)"""
+
+    def __init__(
+        self, obs_dim: int, n_actions: int, config: PPOConfig | None = None, *, seed: int
+    ) -> None:
+        check_int("obs_dim", obs_dim)
+        check_int("n_actions", n_actions)
+        check_int("seed", seed, minimum=0)
+        self.config = PPOConfig() if config is None else config
+        self.obs_dim, self.n_actions, self.seed = int(obs_dim), int(n_actions), int(seed)
+        cfg = self.config
+        with torch_init_seed(self.seed, "ppo"):
+            self.model = PacmanActorCritic(self.obs_dim, self.n_actions, cfg.hidden, cfg.dropout)
+        self.model.eval()
+        self.optimizer = torch.optim.Adam(self.model.parameters(), lr=cfg.lr)
+        self.kl_coeff = float(cfg.kl_coeff)
+        """current KL coefficient (adapted after every update)"""
+        self.n_updates = 0
+        """number of completed :meth:`update` calls"""
+        self._refresh_weights()
+        self._step: tuple[NDArray, NDArray, NDArray] | None = None  # last step_logits call
+        self._online: OnlineRollout | None = None
+
+    # --- acting (numpy forward pass on a copy of the weights) ------------------------------------
+
+    def _refresh_weights(self) -> None:
+        """Copy the weights for the numpy forward pass, each layer as ``[W^T; b]`` (in, out)."""
+        m = self.model
+
+        def layer(weight: torch.Tensor, bias: torch.Tensor) -> NDArray[np.float32]:
+            return np.vstack([weight.detach().numpy().T, bias.detach().numpy()[None]])
+
+        self._l1 = layer(m.fc1.weight, m.fc1.bias)
+        self._l2 = layer(m.fc2.weight, m.fc2.bias)
+        # both heads in one matmul: columns [logits | value]
+        heads_weight = torch.cat([m.actor.weight, m.value.weight])
+        heads_bias = torch.cat([m.actor.bias, m.value.bias])
+        self._lh = layer(heads_weight, heads_bias)
+        # B = 1 scratch rows [x | 1]: the bias is the last weight row, so a layer is one matmul
+        hidden = self.config.hidden
+        self._x1 = np.ones((1, self.obs_dim + 1), dtype=np.float32)
+        self._h1 = np.ones((1, hidden + 1), dtype=np.float32)
+        self._h2 = np.ones((1, hidden + 1), dtype=np.float32)
+
+    def policy(self, obs: NDArray[np.float32]) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """Eval-mode logits and values, ``(B, obs_dim) -> ((B, n_actions), (B,))`` float32.
+
+        Same math as ``model.eval()(obs)`` in numpy (float32; equal up to summation order). B = 1,
+        the advised student's per-step call, runs on preallocated rows (≈25% faster).
+        """
+        l1, l2, lh = self._l1, self._l2, self._lh
+        if len(obs) == 1:
+            x, h1, h2 = self._x1, self._h1, self._h2
+            x[:, :-1] = obs
+            np.dot(x, l1, out=h1[:, :-1])
+            np.maximum(h1, 0.0, out=h1)  # the trailing 1 stays 1
+            np.dot(h1, l2, out=h2[:, :-1])
+            np.maximum(h2, 0.0, out=h2)
+            out = h2 @ lh
+        else:
+            h = np.asarray(obs, dtype=np.float32) @ l1[:-1]
+            h += l1[-1]
+            np.maximum(h, 0.0, out=h)
+            h = h @ l2[:-1]
+            h += l2[-1]
+            np.maximum(h, 0.0, out=h)
+            out = h @ lh[:-1]
+            out += lh[-1]
+        return out[:, :-1], out[:, -1]
+
+    def act(
+        self,
+        obs: NDArray[np.float32],
+        masks: NDArray[np.int8] | None = None,
+        *,
+        explore: bool,
+        rng: np.random.Generator | None = None,
+    ) -> NDArray[np.int64]:
+        """Actions ``(B,)``: sampled from softmax(logits) (``explore``) or the argmax.
+
+        ``masks`` (B, n_actions), 1 = available; a 0 excludes that action (Pacman: all ones).
+        """
+        logits, _ = self.policy(obs)
+        if explore:
+            if rng is None:
+                raise ValueError("act(explore=True) needs an rng")
+            return sample_actions(logits, masks, rng)
+        return greedy_actions(logits, masks)
+
+    def importance(
+        self, logits: NDArray[np.float32], masks: NDArray[np.int8] | None = None
+    ) -> NDArray[np.float64]:
+        """I(s) per row from :meth:`policy` logits, max − min log-softmax (:func:`importance`)."""
+        return importance(logits, masks)
+
+    def training_actions(
+        self, logits: NDArray, sampled: NDArray, executed: NDArray
+    ) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
+        """The actions a buffer records under ``config.train_on``, with their rollout log-probs.
+
+        "executed": the actions the env executed (advice included; paper Alg. 1); "sampled": the
+        student's own samples, as the original's RLlib buffer kept them (spec §1.8).
+
+        Parameters
+        ----------
+        logits : (B, n_actions) the rollout logits of this step
+        sampled, executed : (B,) the student's sampled and the executed actions
+        """
+        chosen = executed if self.config.train_on == "executed" else sampled
+        chosen = np.asarray(chosen, dtype=np.int64)
+        logp = log_softmax(logits)[np.arange(chosen.shape[0]), chosen]
+        return chosen, logp.astype(np.float32)
+
+    # --- step-policy protocol (learners.policy.StepPolicy): one step of one game at a time ----
+
+    def start_episode(self) -> None:
+        """Nothing to reset: the policy is feed-forward."""
+
+    def step_logits(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Eval-mode logits for this step, ``(1, obs_dim) -> (1, n_actions)``.
+
+        The step's observation, logits and value are kept for :meth:`online_recorder`.
+        """
+        obs = np.asarray(obs, dtype=np.float32)
+        logits, values = self.policy(obs)
+        self._step = (obs, logits, values)
+        return logits
+
+    def record_actions(self, actions: NDArray[np.int64]) -> None:
+        """Nothing to record: the policy does not read its past actions."""
+
+    def online_recorder(self, limit: int) -> OnlineRollout:
+        """The rollout an advised student's steps go into (one per learner, kept across episodes:
+        PPO updates every ``train_batch_size`` steps, in the middle of episodes)."""
+        if self._online is None:
+            self._online = OnlineRollout(self)
+        self._online.start_episode()
+        return self._online
+
+    # --- learning ----------------------------------------------------------------------------
+
+    def update(self, batch: PPOBatch) -> dict[str, float]:
+        """One PPO update on a train batch: ``num_sgd_iter`` epochs of shuffled minibatches.
+
+        Advantages are standardised over the whole batch first. A batch smaller than
+        ``sgd_minibatch_size`` is one minibatch; otherwise each epoch takes
+        ``len(batch) // sgd_minibatch_size`` minibatches of a fresh permutation (the rest of the
+        permutation is skipped in that epoch). Then the KL coefficient adapts to the mean KL.
+
+        Returns
+        -------
+        means over all SGD steps of ``total_loss``, ``policy_loss``, ``vf_loss``, ``entropy``,
+        ``kl``; ``kl_coeff`` = the coefficient used in this update (the adapted one is
+        :attr:`kl_coeff`), ``n_sgd_steps``.
+        """
+        cfg = self.config
+        n = len(batch)
+        assert n >= 1, "an update needs at least one row"
+        adv = np.asarray(batch.advantages, dtype=np.float64)
+        adv = (adv - adv.mean()) / max(ADV_STD_MIN, float(adv.std()))
+        b_obs = torch.as_tensor(np.asarray(batch.obs, dtype=np.float32))
+        b_actions = torch.as_tensor(np.asarray(batch.actions, dtype=np.int64))
+        b_logp = torch.as_tensor(np.asarray(batch.logp, dtype=np.float32))
+        b_logits = torch.as_tensor(np.asarray(batch.logits, dtype=np.float32))
+        b_advantages = torch.as_tensor(adv.astype(np.float32))
+        b_targets = torch.as_tensor(np.asarray(batch.value_targets, dtype=np.float32))
+
+        rng = make_rng(self.seed, "ppo-sgd", self.n_updates)
+        generator = torch_generator(self.seed, "ppo-dropout", self.n_updates)
+        mb_size = min(cfg.sgd_minibatch_size, n)
+        n_minibatches = n // mb_size
+        kl_coeff = self.kl_coeff
+        sums = torch.zeros(5, dtype=torch.float64)
+        self.model.train()
+        try:
+            for _epoch in range(cfg.num_sgd_iter):
+                b_inds = torch.as_tensor(rng.permutation(n))
+                for k in range(n_minibatches):
+                    mb_inds = b_inds[k * mb_size : (k + 1) * mb_size]
+                    logits, values = self.model(b_obs[mb_inds], generator)
+                    loss, parts = ppo_loss(
+                        logits,
+                        values,
+                        actions=b_actions[mb_inds],
+                        old_logp=b_logp[mb_inds],
+                        old_logits=b_logits[mb_inds],
+                        advantages=b_advantages[mb_inds],
+                        value_targets=b_targets[mb_inds],
+                        kl_coeff=kl_coeff,
+                        config=cfg,
+                    )
+                    self.optimizer.zero_grad()
+                    loss.backward()
+                    if cfg.grad_clip is not None:
+                        nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
+                    self.optimizer.step()
+                    sums += torch.stack(
+                        [loss.detach(), parts["policy_loss"], parts["vf_loss"],
+                         parts["entropy"], parts["kl"]]
+                    ).double()  # fmt: skip
+        finally:
+            self.model.eval()
+            self._refresh_weights()
+        n_steps = cfg.num_sgd_iter * n_minibatches
+        total, policy_loss, vf_loss, entropy, kl = (sums / n_steps).tolist()
+        # --- adaptive KL (RLlib update_kl, on the mean KL of all SGD steps of this update)
+        self.kl_coeff = adapt_kl_coeff(kl_coeff, kl, cfg.kl_target)
+        self.n_updates += 1
+        return {
+            "total_loss": total,
+            "policy_loss": policy_loss,
+            "vf_loss": vf_loss,
+            "entropy": entropy,
+            "kl": kl,
+            "kl_coeff": kl_coeff,
+            "n_sgd_steps": float(n_steps),
+        }
+
+    # --- persistence -------------------------------------------------------------------------
+
+    def _dims(self) -> dict[str, int]:
+        return {"obs_dim": self.obs_dim, "n_actions": self.n_actions}
+
+    def state_dict(self) -> dict[str, Any]:
+        """A copy of everything needed to resume bit-exactly.
+
+        Weights, Adam state, the KL coefficient, the update counter and the seed (the update
+        streams derive from it). Only tensors and plain values: ``torch.save`` it and read it back
+        with ``torch.load(..., weights_only=True)``. The caller's ``rng`` is not part of it.
+        """
+        return {
+            "format": STATE_FORMAT,
+            "config": asdict(self.config),
+            "dims": self._dims(),
+            "seed": self.seed,
+            "model": {k: v.clone() for k, v in self.model.state_dict().items()},
+            "optimizer": copy.deepcopy(self.optimizer.state_dict()),
+            "kl_coeff": self.kl_coeff,
+            "n_updates": self.n_updates,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore a :meth:`state_dict` of a learner with the same config and sizes.
+
+        Raises
+        ------
+        ConfigError : the state is not a PPO state, or was saved with other sizes or config.
+        """
+        if state.get("format") != STATE_FORMAT:
+            raise ConfigError(
+                f"not a PPO learner state (format {state.get('format')!r}, expected "
+                f"{STATE_FORMAT!r}); pass what PPOLearner.state_dict() returned"
+            )
+        if dict(state["dims"]) != self._dims():
+            raise ConfigError(
+                f"the PPO state has sizes {dict(state['dims'])} but this learner has "
+                f"{self._dims()}; build the learner for the env the state was trained on"
+            )
+        mine = asdict(self.config)
+        if dict(state["config"]) != mine:
+            diff = sorted(k for k in mine if state["config"].get(k) != mine[k])
+            raise ConfigError(
+                f"the PPO state was saved with another PPOConfig (differs in {', '.join(diff)}); "
+                f"build the learner with PPOConfig(**state['config'])"
+            )
+        self.model.load_state_dict(state["model"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.seed = int(state["seed"])
+        self.kl_coeff = float(state["kl_coeff"])
+        self.n_updates = int(state["n_updates"])
+        self._refresh_weights()
+
+    def policy_state_dict(self) -> dict[str, torch.Tensor]:
+        """The network weights only (a copy), for teacher artefacts."""
+        return {k: v.clone() for k, v in self.model.state_dict().items()}
+
+    def load_policy_state_dict(self, state: dict[str, torch.Tensor]) -> None:
+        """Load network weights (strict); the optimiser and counters are left as they are."""
+        self.model.load_state_dict(state)
+        self._refresh_weights()
+
+
+# --------------------------------------------------------------------------------------------------
+# Rollout
+# --------------------------------------------------------------------------------------------------
+
+
+class OnlineRollout:
+    """The steps of one game played outside :func:`collect` (an advised student), trained on.
+
+    The stage's episode loop calls, per step, :meth:`PPOLearner.step_logits`, then
+    :meth:`propose` (the student's own sampled action), then :meth:`step` with the EXECUTED
+    action (its own, reused or advised) and the outcome. The buffer records the executed or the
+    sampled action (``config.train_on``) with its rollout log-prob; when it holds
+    ``train_batch_size`` steps, GAE bootstraps from V(next obs) and the learner updates at once,
+    mid-episode if need be (RLlib ``truncate_episodes``). Needs ``config.n_envs == 1``.
+    """
+
+    epsilon = None
+    """PPO has no ε (the episode loop's teacher sees None)"""
+
+    def __init__(self, learner: PPOLearner) -> None:
+        cfg = learner.config
+        if cfg.n_envs != 1:
+            raise ConfigError(
+                f"an advised PPO student plays one game; 'n_envs' must be 1 (with "
+                f"rollout_fragment_length = train_batch_size); got {cfg.n_envs}."
+            )
+        self.learner = learner
+        self.buffer = RolloutBuffer.for_learner(learner)
+        self.episode_return = 0.0
+        self._stats: list[dict[str, float]] = []
+
+    def start_episode(self) -> None:
+        """A new episode of the game (the buffer carries on)."""
+        self.episode_return = 0.0
+        self._stats = []
+
+    def start(self, obs: NDArray, masks: NDArray, state: NDArray) -> None:
+        """The reset observation (nothing to store: :meth:`step` records each step's input)."""
+
+    def propose(
+        self, logits: NDArray, masks: NDArray, rng: np.random.Generator
+    ) -> NDArray[np.int64]:
+        """The student's own action, sampled from softmax(logits) with ``rng``."""
+        return sample_actions(logits, masks, rng)
+
+    def step(
+        self,
+        actions: NDArray,
+        reward: float,
+        obs: NDArray,
+        masks: NDArray,
+        state: NDArray,
+        *,
+        proposal: NDArray,
+        terminated: bool,
+        truncated: bool,
+    ) -> None:
+        """Record the step that :meth:`PPOLearner.step_logits` saw; update when the buffer fills.
+
+        ``actions`` were executed, ``proposal`` was sampled; ``obs`` is the next observation.
+        """
+        learner = self.learner
+        step_obs, logits, values = learner._step
+        chosen, logp = learner.training_actions(logits, proposal, actions)
+        done = bool(terminated) or bool(truncated)
+        self.buffer.add(
+            step_obs,
+            chosen,
+            logp,
+            values,
+            np.array([reward], dtype=np.float32),
+            np.array([bool(terminated)]),
+            np.array([bool(truncated)]),
+            logits=logits,
+            final_values=(
+                learner.policy(np.asarray(obs, dtype=np.float32))[1]
+                if truncated and learner.config.bootstrap_truncated
+                else None
+            ),
+        )
+        self.episode_return += float(reward)
+        if self.buffer.full:
+            last_values = (
+                np.zeros(1, dtype=np.float32)
+                if done
+                else learner.policy(np.asarray(obs, dtype=np.float32))[1]
+            )
+            self.buffer.compute_returns(last_values)
+            self._stats.append(learner.update(self.buffer.batch()))
+            self.buffer.clear()
+
+    def finish(self, *, terminated: bool) -> tuple[None, dict[str, float]]:
+        """End of the episode: no batch (updates happen in :meth:`step`) and the statistics of
+        the last update done during the episode, with ``n_updates`` = how many."""
+        stats = dict(self._stats[-1]) if self._stats else {}
+        if self._stats:
+            stats["n_updates_in_episode"] = float(len(self._stats))
+        return None, stats
+
+
+class VecEnv(Protocol):
+    """The vector env :func:`collect` steps (``eaa_cli.envs.pacman.PacmanVec`` implements it).
+
+    ``step`` does not reset finished games: it returns their final observation, and
+    :func:`collect` resets them with :meth:`reset_games`.
+    """
+
+    n_games: int
+
+    def reset(self, seeds: int | Sequence[int]) -> NDArray[np.float32]:
+        """Reset every game; ``(N, obs_dim)`` observations."""
+        ...
+
+    def step(
+        self, actions: NDArray[np.int64]
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.bool_], NDArray[np.bool_]]:
+        """``(N,)`` actions → obs (N, obs_dim), reward (N,), terminated (N,), truncated (N,)."""
+        ...
+
+    def reset_games(self, mask: NDArray[np.bool_], seeds: NDArray[np.int64]) -> NDArray[np.float32]:
+        """Reset the masked games with ``seeds[mask]``; ``(N, obs_dim)`` observations."""
+        ...
+
+
+class EpisodeSeeds:
+    """Per-game episode bookkeeping of a vector env: reset seeds and the running return/length.
+
+    Episode ``e`` of game ``g`` is reset with ``child_seed(seed, "ppo-game", g, e)``, so a game's
+    episodes depend only on (seed, g), never on when the other games finish.
+    """
+
+    def __init__(self, seed: int, n_games: int) -> None:
+        check_int("n_games", n_games)
+        self.seed, self.n_games = int(seed), int(n_games)
+        self.episode_idx = np.zeros(self.n_games, dtype=np.int64)
+        """index of the episode each game is playing"""
+        self.returns = np.zeros(self.n_games, dtype=np.float64)
+        """return so far of each game's current episode"""
+        self.lengths = np.zeros(self.n_games, dtype=np.int64)
+        """steps so far of each game's current episode"""
+
+    def _seed(self, game: int) -> int:
+        return child_seed(self.seed, "ppo-game", game, int(self.episode_idx[game]))
+
+    def initial(self) -> list[int]:
+        """Seeds of every game's current episode (for ``vec.reset``)."""
+        return [self._seed(g) for g in range(self.n_games)]
+
+    def next_seeds(self, mask: NDArray[np.bool_]) -> NDArray[np.int64]:
+        """Start the next episode of the masked games; ``(N,)`` seeds (0 where not masked)."""
+        seeds = np.zeros(self.n_games, dtype=np.int64)
+        for g in np.flatnonzero(mask):
+            self.episode_idx[g] += 1
+            self.returns[g], self.lengths[g] = 0.0, 0
+            seeds[g] = self._seed(int(g))
+        return seeds
+
+
+@dataclass(frozen=True)
+class EpisodeStats:
+    """Episodes that finished during one :func:`collect` call, in the order they finished.
+
+    Attributes
+    ----------
+    returns : undiscounted episode returns
+    lengths : episode lengths in env steps
+    """
+
+    returns: list[float]
+    lengths: list[int]
+
+    @property
+    def n_episodes(self) -> int:
+        """Number of finished episodes."""
+        return len(self.returns)
+
+
+def collect(
+    vec: VecEnv,
+    learner: PPOLearner,
+    buffer: RolloutBuffer,
+    obs: NDArray[np.float32],
+    rng: np.random.Generator,
+    *,
+    seeds: EpisodeSeeds,
+) -> tuple[NDArray[np.float32], EpisodeStats]:
+    """Fill ``buffer`` with ``buffer.n_steps`` steps of every game (the learner's own policy).
+
+    Actions are sampled from the eval-mode policy with ``rng``; finished games are reset with
+    ``seeds.next_seeds``. The buffer is cleared first. ``obs`` is the current observation of
+    every game (from ``vec.reset(seeds.initial())`` or the previous call).
+
+    Returns
+    -------
+    the observation after the last step (N, obs_dim) — pass it to the next call, and its values
+    to :meth:`RolloutBuffer.compute_returns` — and the episodes that finished.
+    """
+    n = vec.n_games
+    assert buffer.n_envs == n, f"buffer has {buffer.n_envs} envs, the vector env {n} games"
+    buffer.clear()
+    rows = np.arange(n)
+    returns: list[float] = []
+    lengths: list[int] = []
+    for _step in range(buffer.n_steps):
+        # --- ALGO LOGIC: action logic (eval mode, no dropout)
+        logits, values = learner.policy(obs)
+        actions = sample_actions(logits, None, rng)
+        logp = log_softmax(logits)[rows, actions]
+        # --- execute the games
+        next_obs, reward, terminated, truncated = vec.step(actions)
+        terminated, truncated = np.asarray(terminated, bool), np.asarray(truncated, bool)
+        final_values = None
+        if buffer.bootstrap_truncated:
+            final_values = np.zeros(n, dtype=np.float32)
+            cut = truncated & ~terminated
+            if cut.any():
+                final_values[cut] = learner.policy(next_obs[cut])[1]
+        buffer.add(
+            obs, actions, logp, values, reward, terminated, truncated,
+            logits=logits, final_values=final_values,
+        )  # fmt: skip
+        # --- episode bookkeeping and resets
+        seeds.returns += reward
+        seeds.lengths += 1
+        done = terminated | truncated
+        if done.any():
+            for g in np.flatnonzero(done):
+                returns.append(float(seeds.returns[g]))
+                lengths.append(int(seeds.lengths[g]))
+            reset_obs = vec.reset_games(done, seeds.next_seeds(done))
+            next_obs = np.where(done[:, None], reset_obs, next_obs)
+        obs = np.asarray(next_obs, dtype=np.float32)
+    return obs, EpisodeStats(returns=returns, lengths=lengths)
+
+
+def evaluate_greedy(vec: VecEnv, learner: PPOLearner, *, n_episodes: int, seed: int) -> list[float]:
+    """Returns of ``n_episodes`` greedy episodes (argmax, eval mode), in episode order.
+
+    :func:`greedy_episodes` also gives their lengths.
+    """
+    return greedy_episodes(vec, learner, n_episodes=n_episodes, seed=seed).returns
+
+
+def greedy_episodes(
+    vec: VecEnv, learner: PPOLearner, *, n_episodes: int, seed: int
+) -> EpisodeStats:
+    """Returns and lengths of ``n_episodes`` greedy episodes (argmax, eval mode), in episode order.
+
+    Episode ``k`` is reset with ``child_seed(seed, "ppo-eval", k)``; the vector env's games play
+    episodes 0, 1, ... in parallel until all are done (games with nothing left to play run spare
+    episodes whose returns are dropped). With a deterministic policy the returns therefore do not
+    depend on the number of games. The env must end every episode (e.g. by truncation).
+    """
+    check_int("n_episodes", n_episodes)
+    n = vec.n_games
+    results = np.full(n_episodes, np.nan)
+    episode = np.full(n, -1, dtype=np.int64)  # episode index each game plays, -1 = spare
+    next_k = 0
+    spare = 0
+
+    def assign(mask: NDArray[np.bool_]) -> NDArray[np.int64]:
+        nonlocal next_k, spare
+        seeds = np.zeros(n, dtype=np.int64)
+        for g in np.flatnonzero(mask):
+            if next_k < n_episodes:
+                episode[g], next_k = next_k, next_k + 1
+                seeds[g] = child_seed(seed, "ppo-eval", int(episode[g]))
+            else:
+                episode[g], spare = -1, spare + 1
+                seeds[g] = child_seed(seed, "ppo-eval-spare", spare)
+        return seeds
+
+    obs = vec.reset([int(s) for s in assign(np.ones(n, dtype=bool))])
+    running = np.zeros(n, dtype=np.float64)
+    steps = np.zeros(n, dtype=np.int64)
+    lengths = np.zeros(n_episodes, dtype=np.int64)
+    n_done = 0
+    while n_done < n_episodes:
+        logits, _ = learner.policy(obs)
+        obs, reward, terminated, truncated = vec.step(greedy_actions(logits, None))
+        running += reward
+        steps += 1
+        done = np.asarray(terminated, bool) | np.asarray(truncated, bool)
+        if done.any():
+            for g in np.flatnonzero(done):
+                if episode[g] >= 0:
+                    results[episode[g]] = running[g]
+                    lengths[episode[g]] = steps[g]
+                    n_done += 1
+            running[done] = 0.0
+            steps[done] = 0
+            reset_obs = vec.reset_games(done, assign(done))
+            obs = np.where(done[:, None], reset_obs, obs)
+        obs = np.asarray(obs, dtype=np.float32)
+    return EpisodeStats(returns=[float(r) for r in results], lengths=[int(x) for x in lengths])
+
+
+def train(
+    vec: VecEnv,
+    learner: PPOLearner,
+    *,
+    iterations: int,
+    seed: int,
+    callback: Callable[[int, dict[str, float]], None] | None = None,
+) -> list[dict[str, float]]:
+    """Train ``learner`` on ``vec`` for ``iterations`` PPO iterations, top to bottom.
+
+    Each iteration collects ``rollout_fragment_length`` steps of each of the ``n_envs`` games,
+    computes GAE and runs one :meth:`PPOLearner.update`. Games keep running across iterations
+    (RLlib's ``truncate_episodes``). Action sampling draws from ``make_rng(seed, "ppo-actions")``
+    and resets from :class:`EpisodeSeeds` ``(seed, n_games)``.
+
+    Returns
+    -------
+    one stats dict per iteration (also passed to ``callback(iteration, stats)``): the update's
+    statistics plus ``iteration``, ``env_steps`` (total so far), ``n_episodes`` (finished in this
+    iteration), ``episode_return_mean`` and ``episode_len_mean`` (NaN if none finished).
+    """
+    check_int("iterations", iterations, minimum=0)
+    cfg = learner.config
+    if vec.n_games != cfg.n_envs:
+        raise ConfigError(
+            f"the vector env has {vec.n_games} games but PPOConfig.n_envs is {cfg.n_envs}; "
+            f"build it with n_games={cfg.n_envs} or change n_envs and train_batch_size"
+        )
+    # --- setup: storage, generators, first reset
+    buffer = RolloutBuffer.for_learner(learner)
+    rng = make_rng(seed, "ppo-actions")
+    seeds = EpisodeSeeds(seed, vec.n_games)
+    obs = np.asarray(vec.reset(seeds.initial()), dtype=np.float32)
+    history: list[dict[str, float]] = []
+    env_steps = 0
+    for iteration in range(iterations):
+        # --- rollout
+        obs, episodes = collect(vec, learner, buffer, obs, rng, seeds=seeds)
+        env_steps += buffer.n_steps * buffer.n_envs
+        # --- bootstrap value at the fragment end, GAE
+        _, last_values = learner.policy(obs)
+        buffer.compute_returns(last_values)
+        # --- optimise
+        stats = learner.update(buffer.batch())
+        stats.update(
+            iteration=float(iteration),
+            env_steps=float(env_steps),
+            n_episodes=float(episodes.n_episodes),
+            episode_return_mean=float(np.mean(episodes.returns)) if episodes.returns else math.nan,
+            episode_len_mean=float(np.mean(episodes.lengths)) if episodes.lengths else math.nan,
+        )
+        logger.debug("ppo iteration %d: %s", iteration, stats)
+        history.append(stats)
+        if callback is not None:
+            callback(iteration, stats)
+    return history
