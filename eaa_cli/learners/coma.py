@@ -75,6 +75,7 @@ from torch import nn
 
 from eaa_cli.errors import ConfigError
 from eaa_cli.learners.policy import (
+    check_state,
     evaluate,
     greedy_actions,
     importance,
@@ -945,23 +946,7 @@ class ComaLearner:
         ------
         ConfigError : the state was saved with other sizes or another config.
         """
-        if state.get("format") != STATE_FORMAT:
-            raise ConfigError(
-                f"not a COMA learner state (format {state.get('format')!r}, expected "
-                f"{STATE_FORMAT!r}); pass what ComaLearner.state_dict() returned"
-            )
-        if dict(state["dims"]) != self._dims():
-            raise ConfigError(
-                f"the COMA state has sizes {dict(state['dims'])} but this learner has "
-                f"{self._dims()}; build the learner for the env the state was trained on"
-            )
-        mine = asdict(self.config)
-        if dict(state["config"]) != mine:
-            diff = sorted(k for k in mine if state["config"].get(k) != mine[k])
-            raise ConfigError(
-                f"the COMA state was saved with another ComaConfig (differs in {', '.join(diff)}); "
-                f"build the learner with ComaConfig(**state['config'])"
-            )
+        check_state(state, self, learner="COMA", state_format=STATE_FORMAT)
         # load_state_dict copies in place, so the flat buffers and their numpy views stay valid
         self.actor.load_state_dict(state["actor"])
         self.critic.load_state_dict(state["critic"])

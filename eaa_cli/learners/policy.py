@@ -7,12 +7,14 @@ and :func:`evaluate` talk to a policy only through them, so COMA (recurrent, mul
 :func:`greedy_actions` (argmax over the available actions) or :func:`sample_actions` (the softmax
 mixed with ε-uniform over the available actions; ε = 0 is the plain softmax), and the state
 importance is :func:`importance` (the logit spread over the available actions: COMA's I(s), and for
-PPO, whose actions are never masked, max − min of the log-softmax).
+PPO, whose actions are never masked, max − min of the log-softmax). :func:`check_state` is the
+shared validation of a learner's saved training state.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import asdict
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -29,6 +31,7 @@ __all__ = [
     "greedy_actions",
     "sample_actions",
     "evaluate",
+    "check_state",
 ]
 
 
@@ -173,3 +176,38 @@ def evaluate(
                 break
         returns[k] = total
     return returns
+
+
+def check_state(state: dict[str, Any], owner: Any, *, learner: str, state_format: str) -> None:
+    """Refuse a saved learner state that another learner, other sizes or another config wrote.
+
+    Parameters
+    ----------
+    state : what a learner's ``state_dict()`` returned (``format``, ``dims``, ``config`` keys)
+    owner : the learner loading it (its ``_dims()`` and ``config`` are what the state must match)
+    learner : the learner's name in messages ("COMA", "PPO")
+    state_format : the format tag ``owner`` writes
+
+    Raises
+    ------
+    ConfigError : one line naming the mismatch and the fix.
+    """
+    cls = type(owner.config).__name__
+    if state.get("format") != state_format:
+        raise ConfigError(
+            f"not a {learner} learner state (format {state.get('format')!r}, expected "
+            f"{state_format!r}); pass what {type(owner).__name__}.state_dict() returned"
+        )
+    dims = owner._dims()
+    if dict(state["dims"]) != dims:
+        raise ConfigError(
+            f"the {learner} state has sizes {dict(state['dims'])} but this learner has "
+            f"{dims}; build the learner for the env the state was trained on"
+        )
+    mine = asdict(owner.config)
+    if dict(state["config"]) != mine:
+        diff = sorted(k for k in mine if state["config"].get(k) != mine[k])
+        raise ConfigError(
+            f"the {learner} state was saved with another {cls} (differs in {', '.join(diff)}); "
+            f"build the learner with {cls}(**state['config'])"
+        )

@@ -84,6 +84,7 @@ from numpy.typing import NDArray
 from torch import nn
 
 from eaa_cli.errors import ConfigError, check_int
+from eaa_cli.learners.policy import check_state
 from eaa_cli.seeding import child_seed, make_rng, torch_generator, torch_init_seed
 
 __all__ = [
@@ -896,23 +897,7 @@ class PPOLearner:
         ------
         ConfigError : the state is not a PPO state, or was saved with other sizes or config.
         """
-        if state.get("format") != STATE_FORMAT:
-            raise ConfigError(
-                f"not a PPO learner state (format {state.get('format')!r}, expected "
-                f"{STATE_FORMAT!r}); pass what PPOLearner.state_dict() returned"
-            )
-        if dict(state["dims"]) != self._dims():
-            raise ConfigError(
-                f"the PPO state has sizes {dict(state['dims'])} but this learner has "
-                f"{self._dims()}; build the learner for the env the state was trained on"
-            )
-        mine = asdict(self.config)
-        if dict(state["config"]) != mine:
-            diff = sorted(k for k in mine if state["config"].get(k) != mine[k])
-            raise ConfigError(
-                f"the PPO state was saved with another PPOConfig (differs in {', '.join(diff)}); "
-                f"build the learner with PPOConfig(**state['config'])"
-            )
+        check_state(state, self, learner="PPO", state_format=STATE_FORMAT)
         self.model.load_state_dict(state["model"])
         self.optimizer.load_state_dict(state["optimizer"])
         self.seed = int(state["seed"])

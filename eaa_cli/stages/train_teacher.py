@@ -235,16 +235,8 @@ def _train(
     checkpoint = build.scratch / CHECKPOINT_FILE
 
     # --- history so far: one record per training episode and per evaluation, in log order
-    history: list[dict[str, Any]] = []
-    start, clock = 0, 0
-    if checkpoint.exists():
-        if resume:
-            state = torch.load(checkpoint, weights_only=True, map_location="cpu")
-            learner.load_state_dict(state["learner"])
-            history, start, clock = state["history"], state["episode"], state["clock"]
-            logger.info("resuming teacher %s at episode %d", build.id, start)
-        else:
-            logger.warning("ignoring the checkpoint of %s; pass --resume to continue it", build.id)
+    state = _restore(checkpoint, learner, build, resume)
+    history, start, clock = state["history"], state["episode"], state["clock"]
     evals = [r for r in history if r["type"] == "eval"]
     eval_points = set(config.eval_points)
     recent = deque((r["return"] for r in history if r["type"] == "episode"), maxlen=100)
@@ -347,6 +339,21 @@ def _write_artefact(
         build.metrics["iterations"] = config.iterations
 
 
+def _restore(
+    checkpoint: Path, learner: ComaLearner | PPOLearner, build: Build, resume: bool
+) -> dict[str, Any]:
+    """The training state to start from: the checkpoint's with ``resume`` (learner loaded), else
+    an empty history at episode / iteration 0."""
+    if checkpoint.exists():
+        if resume:
+            state = torch.load(checkpoint, weights_only=True, map_location="cpu")
+            learner.load_state_dict(state["learner"])
+            logger.info("resuming teacher %s after %d", build.id, state["episode"])
+            return state
+        logger.warning("ignoring the checkpoint of %s; pass --resume to continue it", build.id)
+    return {"history": [], "episode": 0, "clock": 0}
+
+
 def _checkpoint_state(
     learner: ComaLearner | PPOLearner, history: list[dict[str, Any]], episode: int, clock: int
 ) -> dict[str, Any]:
@@ -381,19 +388,12 @@ def _train_ppo(
     checkpoint = build.scratch / CHECKPOINT_FILE
     env_state = build.scratch / ENV_STATE_FILE
 
-    history: list[dict[str, Any]] = []
-    start, clock, n_episodes = 0, 0, 0
-    if checkpoint.exists():
-        if resume:
-            state = torch.load(checkpoint, weights_only=True, map_location="cpu")
-            learner.load_state_dict(state["learner"])
-            history, start, clock = state["history"], state["episode"], state["clock"]
-            n_episodes = state["n_episodes"]
-            with env_state.open("rb") as fh:
-                vec, seeds, obs = pickle.load(fh)  # noqa: S301 - our own scratch file
-            logger.info("resuming teacher %s at iteration %d", build.id, start)
-        else:
-            logger.warning("ignoring the checkpoint of %s; pass --resume to continue it", build.id)
+    state = _restore(checkpoint, learner, build, resume)
+    history, start, clock = state["history"], state["episode"], state["clock"]
+    n_episodes = state.get("n_episodes", 0)
+    if start > 0:  # the games in progress at the checkpoint
+        with env_state.open("rb") as fh:
+            vec, seeds, obs = pickle.load(fh)  # noqa: S301 - our own scratch file
     evals = [r for r in history if r["type"] == "eval"]
     eval_points = set(config.eval_points)
     recent = deque((r["return"] for r in history if r["type"] == "episode"), maxlen=100)
