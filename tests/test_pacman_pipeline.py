@@ -92,6 +92,7 @@ def test_ppo_teacher_artefact_curve_and_events(store: ArtifactStore) -> None:
     assert log.counts["/eval"] == 3 and len(episodes) == m.metrics["episodes"] > 0
     assert [e["episode"] for e in episodes] == list(range(len(episodes)))
     assert all(e["epsilon"] is None and "kl_coeff" in e["extra"] for e in episodes)
+    assert all(e["terminated"] == (e["length"] < 500) for e in episodes)  # win/death vs the cap
     assert curve[-1]["episode"] == len(episodes)
     teacher = load_teacher(store, "pac-teacher")
     assert isinstance(teacher.learner, PPOLearner) and not teacher.learner.recurrent

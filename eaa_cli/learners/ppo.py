@@ -74,7 +74,7 @@ import copy
 import logging
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any, Literal, Protocol
 
 import numpy as np
@@ -1085,6 +1085,8 @@ class EpisodeStats:
 
     returns: list[float]
     lengths: list[int]
+    terminated: list[bool] = field(default_factory=list)
+    """True where the episode ended by termination, not truncation (:func:`collect` only)"""
 
     @property
     def n_episodes(self) -> int:
@@ -1118,6 +1120,7 @@ def collect(
     rows = np.arange(n)
     returns: list[float] = []
     lengths: list[int] = []
+    ended: list[bool] = []
     for _step in range(buffer.n_steps):
         # --- ALGO LOGIC: action logic (eval mode, no dropout)
         logits, values = learner.policy(obs)
@@ -1144,10 +1147,11 @@ def collect(
             for g in np.flatnonzero(done):
                 returns.append(float(seeds.returns[g]))
                 lengths.append(int(seeds.lengths[g]))
+                ended.append(bool(terminated[g]))
             reset_obs = vec.reset_games(done, seeds.next_seeds(done))
             next_obs = np.where(done[:, None], reset_obs, next_obs)
         obs = np.asarray(next_obs, dtype=np.float32)
-    return obs, EpisodeStats(returns=returns, lengths=lengths)
+    return obs, EpisodeStats(returns=returns, lengths=lengths, terminated=ended)
 
 
 def evaluate_greedy(vec: VecEnv, learner: PPOLearner, *, n_episodes: int, seed: int) -> list[float]:

@@ -431,7 +431,9 @@ def _train_ppo(
         buffer.compute_returns(last_values)
         stats = learner.update(buffer.batch())
         clock += buffer.n_steps * buffer.n_envs
-        for ep_return, length in zip(finished.returns, finished.lengths, strict=True):
+        for ep_return, length, ended in zip(
+            finished.returns, finished.lengths, finished.terminated, strict=True
+        ):
             history.append(
                 {
                     "type": "episode",
@@ -439,7 +441,7 @@ def _train_ppo(
                     "return": float(ep_return),
                     "length": int(length),
                     "epsilon": None,
-                    "terminated": bool(length < env.config.episode_limit),
+                    "terminated": ended,
                     "stats": {k: float(v) for k, v in sorted(stats.items())},
                     "clock": clock,
                 }
