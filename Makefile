@@ -9,11 +9,17 @@ STAMP := $(VENV)/.eaa-installed
 DEMO_EPISODES ?= 16000
 DEMO_SEED ?= 2
 DEMO_ADVISE_EPISODES ?= 500
+# Figures: `make reproduce-figures SCALE=quick JOBS=2`; scales are in pipelines/scales.toml.
+SCALE ?= paper
+JOBS ?= $(shell nproc 2>/dev/null || echo 1)
+FIGURES := fig4 fig5 fig6 fig7
 
-.PHONY: install test test-all lint format bench demo help
+.PHONY: install test test-all lint format bench demo help reproduce-figures \
+	figure-4 figure-5 figure-6 figure-7
 
 help:
 	@echo "make demo | test | test-all | lint | format | bench | install"
+	@echo "make reproduce-figures | figure-4 ... figure-7  [SCALE=paper|quick JOBS=n]"
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -54,3 +60,13 @@ demo: $(STAMP)
 	$(BIN)/eaa logs summary demo-advise
 	$(BIN)/eaa plot curves demo-advise demo-advise-aa --out demo-curves.png \
 		--title "usar-4room, mistake correcting: EAA vs AA (budget 2000)"
+
+# Every figure: build the missing cells of all pipelines in one sweep (shared cells once), then
+# draw each figure from the store into artifacts/figures/<fig>-<scale>.{png,pdf,csv}.
+reproduce-figures: $(STAMP)
+	$(BIN)/eaa sweep $(FIGURES) --scale $(SCALE) --jobs $(JOBS)
+	for fig in $(FIGURES); do $(BIN)/eaa plot $$fig --scale $(SCALE) --out artifacts/figures || exit 1; done
+
+figure-4 figure-5 figure-6 figure-7: figure-%: $(STAMP)
+	$(BIN)/eaa sweep fig$* --scale $(SCALE) --jobs $(JOBS)
+	$(BIN)/eaa plot fig$* --scale $(SCALE) --out artifacts/figures

@@ -443,7 +443,7 @@ def distill_cmd(
         TreeInputs | None,
         typer.Option(
             "--inputs",
-            help="What the trees read (default obs+last_action+step; --legacy: obs).",
+            help="What the trees read (COMA teacher: obs+last_action+step; PPO, --legacy: obs).",
             show_default=False,
         ),
     ] = None,
@@ -1094,6 +1094,323 @@ def plot_curves_cmd(
 
     for path in plot_curves(_store(ctx), runs, out, curve=curve.value, title=title):
         console.print(f"wrote {path}", highlight=False)
+
+
+# --- sweep ----------------------------------------------------------------------------------------
+class SweepExecutor(str, Enum):
+    """Where a sweep's cells run (``eaa_cli.sweep.run_plan``)."""
+
+    local = "local"
+    ray = "ray"
+
+
+ScaleOpt = Annotated[
+    str, typer.Option("--scale", help="Scale profile: paper or quick (pipelines/scales.toml).")
+]
+
+
+def _hms(seconds: float) -> str:
+    if seconds < 10:
+        return f"{seconds:.1f} s"
+    if seconds < 90:
+        return f"{seconds:.0f} s"
+    if seconds < 5400:
+        return f"{seconds / 60:.1f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+def _estimate_line(est, scale: str) -> str:
+    return (
+        f"{scale} scale: {_cells(est.n_cells)} to build, {_hms(est.cell_s)} of single-core time "
+        f"÷ {est.jobs} jobs ≈ {_hms(est.wall_s)} (longest dependency chain "
+        f"{_hms(est.critical_path_s)}; {est.n_from_store} of {est.n_cells} priced from comparable "
+        f"finished cells, the rest from measured rates); from an empty store "
+        f"{_hms(est.all_cell_s)} ÷ {est.jobs} ≈ {_hms(est.all_wall_s)}"
+    )
+
+
+def _cells(n: int) -> str:
+    return f"{n} cell" if n == 1 else f"{n} cells"
+
+
+def _plan_dict(the_plan, est) -> dict[str, Any]:
+    cells = [
+        {
+            "name": pc.cell.name,
+            "kind": pc.cell.kind,
+            "stage": pc.cell.stage,
+            "status": pc.status,
+            "id": pc.id,
+            "reason": pc.reason,
+            "estimate_s": pc.estimate_s,
+            "figures": pc.figures,
+        }
+        for pc in the_plan.cells.values()
+    ]
+    return {
+        "scale": the_plan.scale,
+        "counts": the_plan.counts(),
+        "estimate": asdict(est),
+        "cells": cells,
+    }
+
+
+def _render_plan(the_plan, est) -> None:
+    table = Table(title=f"sweep plan ({the_plan.scale} scale)")
+    table.add_column("cell", no_wrap=True)
+    table.add_column("status")
+    table.add_column("id", no_wrap=True, min_width=12)
+    table.add_column("estimate")
+    missing: dict[str, int] = {}
+    for pc in the_plan.cells.values():
+        if pc.status == "missing":
+            missing[pc.reason or "?"] = missing.get(pc.reason or "?", 0) + 1
+        elif pc.status == "todo":
+            source = "" if pc.estimate_source == "store" else " (rate table)"
+            table.add_row(pc.cell.name, "to do", pc.id, f"{_hms(pc.estimate_s or 0)}{source}")
+        elif pc.status in ("invalid", "blocked"):
+            table.add_row(pc.cell.name, f"[red]{pc.status}[/red]", "-", pc.reason or "")
+    if table.row_count:
+        console.print(table)
+    counts = the_plan.counts()
+    console.print(
+        f"{counts['finished']} finished, {counts['todo']} to do, {counts['missing']} missing, "
+        f"{counts['invalid']} invalid, {counts['blocked']} blocked",
+        highlight=False,
+    )
+    for reason, n in missing.items():
+        console.print(f"missing: {_cells(n)} ({reason})", highlight=False)
+    console.print(f"estimate: {_estimate_line(est, the_plan.scale)}", highlight=False)
+
+
+@app.command("sweep")
+@_user_errors
+def sweep_cmd(
+    ctx: typer.Context,
+    pipelines: Annotated[
+        list[str], typer.Argument(help="Figure ids (fig4 ... fig7) or pipeline .toml files.")
+    ],
+    scale: ScaleOpt = "paper",
+    executor: Annotated[
+        SweepExecutor, typer.Option("--executor", help="local process pool, or Ray core tasks.")
+    ] = SweepExecutor.local,
+    jobs: Annotated[
+        int | None,
+        typer.Option(
+            "--jobs",
+            min=1,
+            help="Cells at once (default: all cores; Ray: the cluster's CPUs).",
+            show_default=False,
+        ),
+    ] = None,
+    address: Annotated[
+        str | None,
+        typer.Option(
+            "--address",
+            help="Ray cluster address, e.g. auto or ray://host:10001 (default: a local instance).",
+        ),
+    ] = None,
+    dry_run: Annotated[
+        bool, typer.Option("--dry-run", help="Print the plan and its time estimate; build nothing.")
+    ] = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Build every missing cell of one or more figure pipelines (teachers → trees → runs).
+
+    Finished cells are reused; a failed cell is reported and the rest go on (exit code 1 if any
+    failed). Cells whose env, method or stage does not exist yet are listed as missing.
+
+    Examples: eaa sweep fig4 --scale quick --jobs 2 ; eaa sweep fig4 fig5 --dry-run ;
+    eaa --store /shared/artifacts sweep fig4 --executor ray --address auto
+    """
+    from eaa_cli.sweep import estimate, plan, resolve_pipeline, run_plan
+
+    store = _store(ctx)
+    paths = [resolve_pipeline(p) for p in pipelines]
+    the_plan = plan(paths, scale, store)
+    n_jobs = jobs or (os.cpu_count() or 1)
+    est = estimate(the_plan, store, jobs=n_jobs)
+    if dry_run:
+        paper = None
+        if scale != "paper":
+            paper_plan = plan(paths, "paper", store)
+            paper = estimate(paper_plan, store, jobs=n_jobs)
+        if as_json:
+            doc = _plan_dict(the_plan, est)
+            doc["paper_estimate"] = asdict(paper) if paper is not None else doc["estimate"]
+            _print_json(doc)
+            return
+        _render_plan(the_plan, est)
+        if paper is not None:
+            console.print(f"estimate: {_estimate_line(paper, 'paper')}", highlight=False)
+        return
+    for pc in the_plan.by_status("invalid") + the_plan.by_status("blocked"):
+        err_console.print(f"{pc.status}: {pc.reason}", markup=False, highlight=False)
+    progress = Progress(
+        TextColumn(f"[bold]sweep[/bold] {' '.join(pipelines)} ({scale})"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("running {task.fields[running]}  failed {task.fields[failed]}"),
+        TimeElapsedColumn(),
+        console=err_console,
+        transient=True,
+        disable=as_json or not err_console.is_terminal,
+    )
+    with progress as bar:
+        task = bar.add_task("sweep", total=est.n_cells, running=0, failed=0)
+
+        def on_progress(p) -> None:
+            bar.update(task, completed=p.done, running=len(p.running), failed=p.failed)
+            o = p.ended
+            if o is None or as_json:
+                return
+            if o.status == "built":
+                line = f"built    {o.name}  {o.id}  {_hms(o.wall_time_s or 0)}"
+            else:
+                line = f"{o.status.upper():8s} {o.name}: {o.error}"
+            (console if o.status == "built" else err_console).print(
+                line, markup=False, highlight=False, soft_wrap=True
+            )
+
+        report = run_plan(
+            the_plan,
+            store,
+            executor=executor.value,
+            jobs=jobs,
+            address=address,
+            progress=on_progress,
+            command=["eaa", *sys.argv[1:]],
+        )
+    counts = the_plan.counts()
+    summary = {
+        "built": report.count("built"),
+        "reused": counts["finished"],
+        "failed": report.count("failed"),
+        "skipped": report.count("skipped"),
+        "missing": counts["missing"],
+        "invalid": counts["invalid"] + counts["blocked"],
+        "wall_time_s": report.wall_time_s,
+        "executor": report.executor,
+        "jobs": report.jobs,
+    }
+    if as_json:
+        _print_json(
+            {
+                **summary,
+                "outcomes": [asdict(o) for o in report.outcomes.values()],
+                "missing_cells": [
+                    {"name": pc.cell.name, "reason": pc.reason}
+                    for pc in the_plan.by_status("missing")
+                ],
+            }
+        )
+    else:
+        table = Table(title=f"sweep {' '.join(pipelines)} ({scale} scale)")
+        table.add_column("cells")
+        table.add_column("count")
+        for key in ("built", "reused", "failed", "skipped", "missing", "invalid"):
+            table.add_row(key, str(summary[key]))
+        table.add_row("wall time", _hms(report.wall_time_s))
+        console.print(table)
+        reasons: dict[str, int] = {}
+        for pc in the_plan.by_status("missing"):
+            reasons[pc.reason or "?"] = reasons.get(pc.reason or "?", 0) + 1
+        for reason, n in reasons.items():
+            console.print(f"missing: {_cells(n)} ({reason})", highlight=False)
+    if not report.ok:
+        raise typer.Exit(code=1)
+
+
+def _plot_figure(
+    ctx: typer.Context,
+    figure: str,
+    pipeline: Path | None,
+    scale: str,
+    out: Path,
+    force: bool,
+    as_json: bool,
+) -> None:
+    from eaa_cli.stages.figures import export_figure, plot_figure
+
+    store = _store(ctx)
+    manifest = plot_figure(
+        figure, store, pipeline=pipeline, scale=scale, force=force, command=["eaa", *sys.argv[1:]]
+    )
+    written = export_figure(manifest, store, out)
+    if as_json:
+        _print_json({**_manifest_dict(manifest), "files": [str(p) for p in written]})
+        return
+    for line in manifest.metrics.get("missing", []):
+        console.print(line, markup=False, highlight=False, soft_wrap=True)
+    m = manifest.metrics
+    console.print(
+        f"figure {manifest.id}: drawn {m.get('n_panels_drawn', '?')}/{m.get('n_panels', '?')} "
+        f"panels, {m.get('n_series_drawn', '?')}/{m.get('n_series', '?')} series, "
+        f"{m.get('n_runs', '?')}/{m.get('n_runs_expected', '?')} runs",
+        highlight=False,
+    )
+    for path in written:
+        console.print(f"wrote {path}", highlight=False)
+
+
+PipelineOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--pipeline",
+        exists=True,
+        dir_okay=False,
+        help="Pipeline file (default: pipelines/FIGURE.toml).",
+    ),
+]
+FigOutOpt = Annotated[
+    Path, typer.Option("--out", help="Directory for FIGURE-SCALE.png/.pdf/.csv copies.")
+]
+
+
+@plot_app.command("figure")
+@_user_errors
+def plot_figure_cmd(
+    ctx: typer.Context,
+    figure: Annotated[str, typer.Argument(help="Figure id, e.g. fig4 (its [figure] id).")],
+    pipeline: PipelineOpt = None,
+    scale: ScaleOpt = "paper",
+    out: FigOutOpt = Path("figures"),
+    force: ForceOpt = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Draw a figure from the stored runs of its pipeline (a figure artefact; never trains).
+
+    Examples: eaa plot figure fig4 --scale quick ; eaa plot figure myfig --pipeline my.toml
+    """
+    _plot_figure(ctx, figure, pipeline, scale, out, force, as_json)
+
+
+def _figure_command(figure: str, description: str) -> Callable[..., None]:
+    def command(
+        ctx: typer.Context,
+        pipeline: PipelineOpt = None,
+        scale: ScaleOpt = "paper",
+        out: FigOutOpt = Path("figures"),
+        force: ForceOpt = False,
+        as_json: JsonOpt = False,
+    ) -> None:
+        _plot_figure(ctx, figure, pipeline, scale, out, force, as_json)
+
+    command.__doc__ = (
+        f"Draw {figure}: {description} (from stored runs; never trains).\n\n"
+        f"Examples: eaa plot {figure} --scale quick ; eaa plot {figure} --out paper-figures"
+    )
+    return command
+
+
+def _register_figures() -> None:
+    from eaa_cli.sweep import PAPER_FIGURES
+
+    for figure, description in PAPER_FIGURES.items():
+        plot_app.command(figure)(_user_errors(_figure_command(figure, description)))
+
+
+_register_figures()
 
 
 def main() -> None:

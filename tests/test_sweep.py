@@ -1,0 +1,376 @@
+"""Sweeps: pipeline files, cell expansion, ids predicted up front, executors, failures, estimates.
+
+A tiny pipeline (a 30-episode teacher, a one-iteration tree, 8-episode students) written into
+tmp_path keeps every sweep to seconds. What is checked is behaviour: the planned ids are the ids
+the stages build, the local pool (1 and 2 jobs) and Ray give the same ids and bytes, a finished
+pipeline does no work, a failing cell stops nothing else, the dry run prices the cells from the
+store, and malformed files give one line naming the file, the key and the fix.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+import eaa_cli.sweep as sweep
+from eaa_cli.cli import app
+from eaa_cli.errors import ConfigError, UnknownNameError
+from eaa_cli.store import ArtifactStore
+from eaa_cli.sweep import estimate, load_pipeline, plan, resolve_pipeline, run_plan
+
+runner = CliRunner()
+
+SCALES = """
+[paper]
+description = "paper"
+[quick]
+description = "quick"
+"""
+
+TINY = """
+[figure]
+id = "tiny"
+title = "tiny"
+smooth = 0
+
+[teachers.t]
+env = "usar-4room-norubble"
+seed = 0
+episodes = { quick = 30, paper = 40 }
+eval_every = 15
+eval_episodes = 2
+
+[trees.t]
+teacher = "t"
+iterations = 1
+samples = 200
+teacher_episodes = 4
+rollouts = 2
+heldout_episodes = 2
+eval_episodes = 2
+
+[students.s]
+teacher = "t"
+tree = "t"
+seeds = 2
+episodes = 8
+eval_every = 4
+eval_episodes = 2
+budget = 40
+
+[[panels]]
+title = "tiny {heuristic}"
+students = "s"
+per_heuristic = ["early"]
+series = [
+  { label = "EAA-{H}", method = "eaa", seeds = [0] },
+  { label = "AA-{H}", method = "aa", seeds = [1] },
+]
+
+[[panels]]
+title = "later"
+series = [ { label = "LtT", method = "ltt", teacher = "t", needs = "#9 (Learn to Teach)" } ]
+"""
+
+
+def write(directory: Path, text: str = TINY, name: str = "tiny.toml") -> Path:
+    directory.mkdir(parents=True, exist_ok=True)
+    (directory / "scales.toml").write_text(SCALES)
+    path = directory / name
+    path.write_text(text)
+    return path
+
+
+def hashes(store: ArtifactStore) -> dict[str, dict[str, str]]:
+    """id -> {payload: sha256} of every artefact (events.mcap carries wall time in metadata)."""
+    return {
+        m.id: {p: o["sha256"] for p, o in m.outputs.items() if p != "events.mcap"}
+        for m in store.list()
+    }
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, ArtifactStore, sweep.Plan]:
+    """The tiny pipeline built in this process (jobs=1)."""
+    root = tmp_path_factory.mktemp("sweep")
+    path = write(root / "pipes")
+    store = ArtifactStore(root / "store")
+    the_plan = plan([path], "quick", store)
+    report = run_plan(the_plan, store, jobs=1)
+    assert report.ok and report.count("built") == 4
+    return path, store, the_plan
+
+
+def test_plan_expands_cells_and_predicts_the_stage_ids(built) -> None:
+    path, store, the_plan = built
+    # teacher, tree, EAA seed 0, AA seed 1; the LtT cell is missing (#9)
+    assert the_plan.counts() == {
+        "finished": 0,
+        "todo": 4,
+        "missing": 1,
+        "invalid": 0,
+        "blocked": 0,
+    }
+    kinds = [pc.cell.kind for pc in the_plan.by_status("todo")]
+    assert kinds == ["teacher", "tree", "run", "run"]
+    # every id predicted before anything ran is the id the stage built
+    predicted = {pc.id for pc in the_plan.by_status("todo")}
+    assert predicted == {m.id for m in store.list()}
+    run = store.resolve("quick-run-s-aa-early-s1", kind="run")
+    assert run.inputs == [store.resolve("quick-teacher-t").id, store.resolve("quick-tree-t").id]
+    assert run.config["seed"] == 1 and run.config["budget"] == 40
+    missing = the_plan.by_status("missing")[0]
+    assert missing.reason == "needs #9 (Learn to Teach)" and missing.id is None
+
+
+def test_rerun_of_a_finished_pipeline_does_no_work(built, monkeypatch) -> None:
+    path, store, _ = built
+    before = hashes(store)
+
+    def boom(task):
+        raise AssertionError(f"{task.name} was run again")
+
+    monkeypatch.setattr(sweep, "run_cell", boom)
+    again = plan([path], "quick", store)
+    assert again.counts()["finished"] == 4 and again.counts()["todo"] == 0
+    report = run_plan(again, store, jobs=1)
+    assert report.ok and report.outcomes == {}
+    assert hashes(store) == before
+
+
+def test_local_pool_with_two_jobs_gives_the_same_ids_and_bytes(built, tmp_path) -> None:
+    path, store, _ = built
+    other = ArtifactStore(tmp_path / "store2")
+    report = run_plan(plan([path], "quick", other), other, executor="local", jobs=2)
+    assert report.ok and report.count("built") == 4 and report.jobs == 2
+    assert hashes(other) == hashes(store)
+
+
+def test_ray_gives_the_same_ids_and_bytes(built, tmp_path) -> None:
+    pytest.importorskip("ray")
+    path, store, _ = built
+    other = ArtifactStore(tmp_path / "store-ray")
+    report = run_plan(plan([path], "quick", other), other, executor="ray", jobs=2)
+    assert report.ok and report.count("built") == 4
+    assert {o.status for o in report.outcomes.values()} == {"built"}
+    assert hashes(other) == hashes(store)
+
+
+FAILING = TINY.replace(
+    '[teachers.t]\nenv = "usar-4room-norubble"',
+    '[teachers.bad]\nenv = "usar-4room-norubble"\nepisodes = 30\n'
+    "env_overrides = { n_rubble = 99 }\n"
+    '\n[trees.bad]\nteacher = "bad"\n\n[teachers.t]\nenv = "usar-4room-norubble"',
+).replace(
+    '[[panels]]\ntitle = "later"',
+    '[[panels]]\ntitle = "bad"\nseries = [\n'
+    '  { label = "bad teacher", method = "eaa", teacher = "bad", tree = "bad" },\n'
+    '  { label = "bad budget", method = "aa", teacher = "t", budget = -1 },\n'
+    '  { label = "no tree", method = "aa", teacher = "t", teacher_mode = "tree" },\n]\n\n'
+    '[[panels]]\ntitle = "later"',
+)
+
+
+def test_a_failing_cell_does_not_stop_the_others(tmp_path) -> None:
+    path = write(tmp_path / "pipes", FAILING)
+    store = ArtifactStore(tmp_path / "store")
+    the_plan = plan([path], "quick", store)
+    # values the stages refuse are found before anything runs; what reads them is blocked
+    assert [pc.reason for pc in the_plan.by_status("invalid")] == [
+        "teacher bad: 'n_rubble' must be None or an int in [0, 4] for layout '4room'; got 99.",
+        "run t aa s0 (bad budget): 'budget' must be an int >= 0; got -1.",
+    ]
+    assert [pc.reason for pc in the_plan.by_status("blocked")] == [
+        "reads teacher bad, which is invalid",
+        "reads teacher bad, which is invalid",
+    ]
+    # the tree-mode AA run without a tree fails inside its stage, at run time
+    result = runner.invoke(
+        app,
+        ["--store", str(tmp_path / "store"), "sweep", str(path), "--scale", "quick", "--jobs", "1"],
+    )
+    assert result.exit_code == 1
+    assert "Traceback" not in result.output
+    assert "invalid: teacher bad: 'n_rubble' must be None or an int in [0, 4]" in result.output
+    assert "blocked: reads teacher bad, which is invalid" in result.output
+    assert (
+        "FAILED   run t aa s0 (no tree): teacher_mode 'tree' needs a tree; pass --tree"
+        in result.output
+    )
+    # everything else was built: the good teacher, its tree, EAA s0 and AA s1
+    kinds = sorted(m.kind for m in store.list())
+    assert kinds == ["run", "run", "teacher", "tree"]
+    assert store.resolve("quick-teacher-t").kind == "teacher"
+
+
+def test_cells_that_read_a_failed_cell_are_skipped(tmp_path, monkeypatch) -> None:
+    path = write(tmp_path / "pipes")
+    store = ArtifactStore(tmp_path / "store")
+    real = sweep.run_cell
+
+    def fail_the_tree(task):
+        if task.stage == "distill":
+            return sweep.CellOutcome(task.key, task.name, "failed", error="disk full")
+        return real(task)
+
+    monkeypatch.setattr(sweep, "run_cell", fail_the_tree)
+    ended = []
+    report = run_plan(
+        plan([path], "quick", store), store, jobs=1, progress=lambda p: ended.append(p)
+    )
+    statuses = {o.name: (o.status, o.error) for o in report.outcomes.values()}
+    assert statuses == {
+        "teacher t": ("built", None),
+        "tree t": ("failed", "disk full"),
+        "run s eaa-early s0": ("skipped", "reads tree t, which failed"),
+        "run s aa-early s1": ("skipped", "reads tree t, which failed"),
+    }
+    assert not report.ok
+    last = ended[-1]
+    assert (last.total, last.done, last.failed, last.skipped, last.running) == (4, 4, 1, 2, ())
+    assert [m.kind for m in store.list()] == ["teacher"]
+
+
+def test_dry_run_prices_the_cells_from_the_store(built, tmp_path) -> None:
+    path, store, _ = built
+    # an empty store: nothing is built, the estimate comes from the rate table
+    empty = tmp_path / "empty"
+    result = runner.invoke(
+        app, ["--store", str(empty), "sweep", str(path), "--scale", "quick", "--dry-run"]
+    )
+    assert result.exit_code == 0, result.output
+    assert "0 finished, 4 to do, 1 missing, 0 invalid, 0 blocked" in result.output
+    assert "missing: 1 cell (needs #9 (Learn to Teach))" in result.output
+    assert "estimate: quick scale: 4 cells to build" in result.output
+    assert "0 of 4 priced from comparable" in result.output
+    assert "estimate: paper scale: 4 cells to build" in result.output  # paper: 40 episodes
+    assert not empty.exists()
+    # the built store: the paper-scale teacher (40 episodes) is priced by the quick one's rate
+    paper = plan([path], "paper", store)
+    est = estimate(paper, store, jobs=2)
+    teacher = next(pc for pc in paper.by_status("todo") if pc.cell.kind == "teacher")
+    quick_teacher = store.resolve("quick-teacher-t")
+    rate = (30 + 3 * 2) / quick_teacher.wall_time_s  # 30 episodes + 3 evaluations of 2
+    assert teacher.estimate_source == "store"
+    assert teacher.estimate_s == pytest.approx((40 + 3 * 2) / rate)
+    assert est.cell_s == pytest.approx(sum(pc.estimate_s for pc in paper.by_status("todo")))
+    assert est.wall_s == pytest.approx(max(est.cell_s / 2, est.critical_path_s))
+    assert est.all_cell_s >= est.cell_s  # plus nothing finished at paper scale yet
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        (
+            "episodes = { quick = 30, paper = 40 }",
+            "episode = 30",
+            "tiny.toml: [teachers.t] has unknown key 'episode'. Did you mean 'episodes'?",
+        ),
+        (
+            'teacher = "t"\ntree = "t"\nseeds',
+            'teacher = "tt"\ntree = "t"\nseeds',
+            "tiny.toml: [students.s] teacher = 'tt' names no [teachers.tt] (did you mean 't'?); "
+            "declared: t",
+        ),
+        (
+            "episodes = { quick = 30, paper = 40 }",
+            "episodes = { quik = 30, paper = 40 }",
+            "tiny.toml: [teachers.t].episodes has scale 'quik' (did you mean 'quick'?), which "
+            "scales.toml does not declare; use one of paper, quick",
+        ),
+        ("[figure]", "[figure", "tiny.toml: invalid TOML ("),
+        (
+            'env = "usar-4room-norubble"\n',
+            "",
+            "tiny.toml: [teachers.t] has no 'env'; add env =",
+        ),
+        (
+            "seeds = 2",
+            "seeds = [0, 0]",
+            "tiny.toml: [students.s] seeds must be a count >= 1 (seeds 0..n-1) or a list",
+        ),
+        (
+            'title = "later"',
+            'title = "later"\ncolour = "red"',
+            "tiny.toml: [[panels]] #2 has unknown key 'colour'.",
+        ),
+    ],
+)
+def test_bad_pipeline_files_give_one_line(tmp_path, old, new, message) -> None:
+    assert old in TINY
+    path = write(tmp_path / "pipes", TINY.replace(old, new))
+    with pytest.raises(ConfigError) as info:
+        load_pipeline(path)
+    assert message in str(info.value)
+    assert "\n" not in str(info.value)
+    result = runner.invoke(
+        app, ["--store", str(tmp_path / "store"), "sweep", str(path), "--dry-run"]
+    )
+    assert result.exit_code == 1
+    assert result.output.startswith("error: ") and message in result.output
+    assert "Traceback" not in result.output
+
+
+def test_unknown_method_without_needs_is_invalid_not_missing(tmp_path) -> None:
+    old = 'method = "ltt", teacher = "t", needs = "#9 (Learn to Teach)"'
+    path = write(tmp_path / "pipes", TINY.replace(old, 'method = "eea", teacher = "t"'))
+    the_plan = plan([path], "quick", ArtifactStore(tmp_path / "store"))
+    [bad] = the_plan.by_status("invalid")
+    assert bad.reason.startswith("run t eea s0: unknown method 'eea'. Did you mean 'eaa'?")
+    assert the_plan.counts()["missing"] == 0
+
+
+def test_figure_ids_resolve_to_the_pipeline_files() -> None:
+    assert resolve_pipeline("fig4").name == "fig4.toml"
+    with pytest.raises(UnknownNameError, match="no pipeline file or figure 'fig44'. Did you mean"):
+        resolve_pipeline("fig44")
+
+
+def test_the_paper_pipelines_declare_every_figure(tmp_path) -> None:
+    store = ArtifactStore(tmp_path / "empty")
+    paths = [resolve_pipeline(f"fig{n}") for n in (4, 5, 6, 7)]
+    paper = plan(paths, "paper", store)
+    fig4 = paper.figures[0]
+    assert len(fig4.panels) == 16  # 4 envs x 4 heuristics
+    assert [s.label for s in fig4.panels[0].series] == ["EAA-E", "AA-E"]
+    by_kind: dict[str, int] = {}
+    for pc in paper.cells.values():
+        if pc.status == "todo":
+            by_kind[pc.cell.kind] = by_kind.get(pc.cell.kind, 0) + 1
+    # teachers: pacman, 4-room, 14-room, 4-room no rubble; runs: Pac-Man 8 x 3 seeds,
+    # USAR 8 x 5 seeds twice; fig5's EAA-Median reuses fig4's EAA runs
+    assert by_kind == {"teacher": 4, "tree": 4, "run": 24 + 40 + 40}
+    reasons = {pc.reason for pc in paper.by_status("missing")}
+    assert reasons == {
+        "needs #8 (the HFO 2v2 environment)",
+        "needs #9 (memory-based reuse baselines)",
+        "needs #9 (Learn to Teach)",
+        "needs #6 (the transfer stage)",
+    }
+    quick = plan(paths, "quick", store)
+    n_quick_runs = sum(1 for pc in quick.by_status("todo") if pc.cell.kind == "run")
+    assert n_quick_runs == 3 * 8 * 2  # every env, 2 seeds
+
+
+def test_ray_executor_without_ray_is_a_one_line_error(built, tmp_path, monkeypatch) -> None:
+    path, _, _ = built
+    monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` now raises ImportError
+    result = runner.invoke(
+        app,
+        [
+            "--store",
+            str(tmp_path / "s"),
+            "sweep",
+            str(path),
+            "--scale",
+            "quick",
+            "--executor",
+            "ray",
+        ],
+    )
+    assert result.exit_code == 1
+    assert result.output.startswith("error: Ray is not installed; install the [ray] extra")
+    assert "Traceback" not in result.output
