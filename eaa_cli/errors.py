@@ -8,7 +8,8 @@ bug and keeps its traceback.
 
 from __future__ import annotations
 
-from numbers import Integral
+import math
+from numbers import Integral, Real
 
 __all__ = [
     "EaaError",
@@ -20,6 +21,7 @@ __all__ = [
     "DependencyMissingError",
     "NotFittedError",
     "is_int",
+    "is_real",
     "check_int",
 ]
 
@@ -62,6 +64,11 @@ class NotFittedError(EaaError, AttributeError):
 def is_int(value: object) -> bool:
     """True for Python and numpy integers, False for bools (which are ints to Python)."""
     return isinstance(value, Integral) and not isinstance(value, bool)
+
+
+def is_real(value: object) -> bool:
+    """True for finite Python and numpy real numbers (ints included), False for bools."""
+    return isinstance(value, Real) and not isinstance(value, bool) and math.isfinite(value)
 
 
 def check_int(name: str, value: object, *, minimum: int = 1, optional: bool = False) -> None:

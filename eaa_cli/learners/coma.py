@@ -73,7 +73,7 @@ from numpy.typing import NDArray
 from scipy.special import expit
 from torch import nn
 
-from eaa_cli.errors import ConfigError
+from eaa_cli.errors import ConfigError, is_real
 from eaa_cli.learners.policy import (
     check_state,
     evaluate,
@@ -151,20 +151,16 @@ class ComaConfig:
                 raise ConfigError(f"'{name}' must be an int >= 1; got {value!r}.")
         for name in ("lr_actor", "lr_critic", "rmsprop_eps", "grad_norm_clip"):
             value = getattr(self, name)
-            if not _is_real(value) or not value > 0:
+            if not is_real(value) or not value > 0:
                 raise ConfigError(f"'{name}' must be a float > 0; got {value!r}.")
         for name in ("rmsprop_alpha", "gamma", "td_lambda", "epsilon_start", "epsilon_min"):
             value = getattr(self, name)
-            if not _is_real(value) or not 0.0 <= value <= 1.0:
+            if not is_real(value) or not 0.0 <= value <= 1.0:
                 raise ConfigError(f"'{name}' must be a float in [0, 1]; got {value!r}.")
-        if not _is_real(self.epsilon_anneal) or not self.epsilon_anneal >= 0:
+        if not is_real(self.epsilon_anneal) or not self.epsilon_anneal >= 0:
             raise ConfigError(
                 f"'epsilon_anneal' must be a float >= 0; got {self.epsilon_anneal!r}."
             )
-
-
-def _is_real(value: object) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and np.isfinite(value)
 
 
 # --------------------------------------------------------------------------------------------------

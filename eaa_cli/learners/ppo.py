@@ -83,7 +83,7 @@ import torch.nn.functional as F
 from numpy.typing import NDArray
 from torch import nn
 
-from eaa_cli.errors import ConfigError, check_int
+from eaa_cli.errors import ConfigError, check_int, is_real
 from eaa_cli.learners.policy import check_state
 from eaa_cli.seeding import child_seed, make_rng, torch_generator, torch_init_seed
 
@@ -171,19 +171,19 @@ class PPOConfig:
     def __post_init__(self) -> None:
         for name in ("lr", "clip_param", "vf_clip_param", "kl_target"):
             value = getattr(self, name)
-            if not _is_real(value) or not value > 0:
+            if not is_real(value) or not value > 0:
                 raise ConfigError(f"'{name}' must be a float > 0; got {value!r}.")
         for name in ("vf_loss_coeff", "entropy_coeff", "kl_coeff"):
             value = getattr(self, name)
-            if not _is_real(value) or not value >= 0:
+            if not is_real(value) or not value >= 0:
                 raise ConfigError(f"'{name}' must be a float >= 0; got {value!r}.")
         for name in ("gamma", "gae_lambda"):
             value = getattr(self, name)
-            if not _is_real(value) or not 0.0 <= value <= 1.0:
+            if not is_real(value) or not 0.0 <= value <= 1.0:
                 raise ConfigError(f"'{name}' must be a float in [0, 1]; got {value!r}.")
-        if not _is_real(self.dropout) or not 0.0 <= self.dropout < 1.0:
+        if not is_real(self.dropout) or not 0.0 <= self.dropout < 1.0:
             raise ConfigError(f"'dropout' must be a float in [0, 1); got {self.dropout!r}.")
-        if self.grad_clip is not None and (not _is_real(self.grad_clip) or not self.grad_clip > 0):
+        if self.grad_clip is not None and (not is_real(self.grad_clip) or not self.grad_clip > 0):
             raise ConfigError(f"'grad_clip' must be a float > 0 or None; got {self.grad_clip!r}.")
         for name in (
             "train_batch_size",
@@ -213,10 +213,6 @@ class PPOConfig:
                 f"'sgd_minibatch_size' must be an int <= train_batch_size "
                 f"({self.train_batch_size}); got {self.sgd_minibatch_size!r}."
             )
-
-
-def _is_real(value: object) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
 
 
 # --------------------------------------------------------------------------------------------------
