@@ -82,27 +82,34 @@ def policy_probs(logits: Any, masks: Any, epsilon: float) -> Any:
     return mixed / np.maximum(mixed.sum(axis=-1, keepdims=True), np.finfo(np.float64).tiny)
 
 
-def importance(logits: NDArray, masks: NDArray) -> NDArray[np.float64]:
+def importance(logits: NDArray, masks: NDArray | None = None) -> NDArray[np.float64]:
     """State importance I(s) = max − min of the actor logits over the available actions (spec §3.2).
+
+    For PPO this is max − min of the log-softmax (it only shifts the logits; spec §1.5).
 
     Parameters
     ----------
     logits : (n_agents, n_actions) actor logits of the current step
-    masks : (n_agents, n_actions) availability, 1 = available
+    masks : (n_agents, n_actions) availability, 1 = available (None = all available)
 
     Returns
     -------
     (n_agents,) float64 spreads (0 when a single action is available).
     """
     z = np.asarray(logits, dtype=np.float64)
+    if masks is None:
+        return z.max(axis=-1) - z.min(axis=-1)
     avail = np.asarray(masks) > 0
     return np.where(avail, z, -np.inf).max(axis=-1) - np.where(avail, z, np.inf).min(axis=-1)
 
 
-def greedy_actions(logits: NDArray, masks: NDArray) -> NDArray[np.int64]:
-    """Argmax of the logits over the available actions, per agent; ties go to the lowest index."""
-    avail = np.asarray(masks) > 0
-    return np.where(avail, logits, -np.inf).argmax(axis=-1).astype(np.int64)
+def greedy_actions(logits: NDArray, masks: NDArray | None = None) -> NDArray[np.int64]:
+    """Argmax of the logits over the available actions (None = all), per row; ties go to the
+    lowest index."""
+    z = np.asarray(logits)
+    if masks is not None:
+        z = np.where(np.asarray(masks) > 0, z, -np.inf)
+    return z.argmax(axis=-1).astype(np.int64)
 
 
 def sample_actions(

@@ -84,7 +84,7 @@ from numpy.typing import NDArray
 from torch import nn
 
 from eaa_cli.errors import ConfigError, check_int, is_real
-from eaa_cli.learners.policy import check_state
+from eaa_cli.learners.policy import check_state, greedy_actions, importance
 from eaa_cli.seeding import child_seed, make_rng, torch_generator, torch_init_seed
 
 __all__ = [
@@ -305,36 +305,6 @@ def sample_actions(
     if over.any():
         actions[over] = z.shape[1] - 1 - np.isfinite(z[over, ::-1]).argmax(axis=1)
     return actions.astype(np.int64)
-
-
-def greedy_actions(logits: NDArray, masks: NDArray | None) -> NDArray[np.int64]:
-    """Argmax of the logits over the available actions; ties go to the lowest index."""
-    z = np.asarray(logits)
-    if masks is not None:
-        z = np.where(np.asarray(masks) > 0, z, -np.inf)
-    return z.argmax(axis=-1).astype(np.int64)
-
-
-def importance(logits: NDArray, masks: NDArray | None = None) -> NDArray[np.float64]:
-    """State importance I(s) = max_a log π(a|s) − min_a log π(a|s) over the available actions.
-
-    The original's PPO importance (spec §1.5); it equals max logit − min logit, because
-    log-softmax only shifts the logits. 0 when a single action is available.
-
-    Parameters
-    ----------
-    logits : (B, A) actor logits
-    masks : (B, A) availability, 1 = available (None = all available)
-
-    Returns
-    -------
-    (B,) float64.
-    """
-    z = np.asarray(logits, dtype=np.float64)
-    if masks is None:
-        return z.max(axis=-1) - z.min(axis=-1)
-    avail = np.asarray(masks) > 0
-    return np.where(avail, z, -np.inf).max(axis=-1) - np.where(avail, z, np.inf).min(axis=-1)
 
 
 def ppo_loss(
