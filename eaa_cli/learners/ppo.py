@@ -33,9 +33,7 @@ KL > 2·kl_target, ×0.5 if KL < 0.5·kl_target.
 
 Original details kept on purpose
 --------------------------------
-1. The squared value error is clamped at ``vf_clip_param`` = 10 (RLlib 2.x), with raw Pacman
-   rewards of ±500: most value errors are clipped, so the critic learns slowly. That is the
-   original's behaviour (``clip_rewards=False``).
+1. The squared value error is clamped at ``vf_clip_param`` = 10 (RLlib 2.x).
 2. Hitting the horizon is ``done`` without a bootstrap (RLlib's old API): ``bootstrap_truncated``
    defaults to False; True bootstraps a truncated step from V(final obs).
 3. The KL term compares the stored eval-mode logits with the train-mode (dropout) logits, so it
@@ -57,9 +55,15 @@ Deviations
 4. ``train_on`` = "executed" (default) trains an advised student on the action it executed (the
    paper's Alg. 1, DESIGN §5.1); "sampled" keeps what the original's buffer held, the student's
    own sampled action and its log-prob while the env executed the advice (spec §1.8).
-5. Acting runs a numpy forward pass on a copy of the weights refreshed after every weight change
+5. Rewards are scaled by ``reward_scale`` = 0.01 for the advantages and value targets. The
+   original fed the raw ±500 scores (``clip_rewards=False``), so nearly every squared value error
+   exceeded the clamp of 10 and the critic got almost no gradient: with 1.0 our teachers ended
+   150 iterations at −26 to 182 (3 seeds), far from the paper's ≈ 450; with 0.01 the value errors
+   fit inside the clamp and seed 0 ends at 680 (best 920). ``reward_scale=1.0`` restores the
+   original.
+6. Acting runs a numpy forward pass on a copy of the weights refreshed after every weight change
    (≈10 µs per step instead of ≈60 µs through torch); a test checks it against the torch module.
-6. Masks: the paper's Pacman has none (all ones). A 0 in ``masks`` excludes that action from
+7. Masks: the paper's Pacman has none (all ones). A 0 in ``masks`` excludes that action from
    sampling, the argmax and the importance; the loss itself is over all actions.
 
 Callers pin torch (and BLAS) to one thread, as the stages do with ``seeding.single_threaded``:
@@ -165,6 +169,11 @@ class PPOConfig:
     """steps per game per rollout (RLlib ``rollout_fragment_length``; original 100)"""
     bootstrap_truncated: bool = False
     """bootstrap a truncated step from V(final obs); False = RLlib old API (done, no bootstrap)"""
+    reward_scale: float = 0.01
+    """rewards are multiplied by this for the advantages and value targets only (returns are
+    reported unscaled). 0.01 keeps the value errors inside the clamp of ``vf_clip_param`` so the
+    critic learns; 1.0 = the original's raw ±500 (``clip_rewards=False``), with which the critic
+    gets almost no gradient and the teacher stalls far below the paper's return"""
     train_on: Literal["sampled", "executed"] = "executed"
     """what an advised student's buffer records: "executed" (Alg. 1) or "sampled" (original)"""
 
@@ -194,6 +203,8 @@ class PPOConfig:
             "rollout_fragment_length",
         ):
             check_int(name, getattr(self, name))
+        if not is_real(self.reward_scale) or not self.reward_scale > 0:
+            raise ConfigError(f"'reward_scale' must be a float > 0; got {self.reward_scale!r}.")
         if not isinstance(self.bootstrap_truncated, bool):
             raise ConfigError(
                 f"'bootstrap_truncated' must be a bool; got {self.bootstrap_truncated!r}."
@@ -460,6 +471,7 @@ class RolloutBuffer:
         gamma: float = 0.99,
         gae_lambda: float = 0.8,
         bootstrap_truncated: bool = False,
+        reward_scale: float = 1.0,
     ) -> None:
         for name, value in (
             ("n_steps", n_steps),
@@ -471,6 +483,7 @@ class RolloutBuffer:
         self.n_steps, self.n_envs = int(n_steps), int(n_envs)
         self.gamma, self.gae_lambda = float(gamma), float(gae_lambda)
         self.bootstrap_truncated = bool(bootstrap_truncated)
+        self.reward_scale = float(reward_scale)
         shape = (self.n_steps, self.n_envs)
         self.obs = np.zeros((*shape, obs_dim), dtype=np.float32)
         self.actions = np.zeros(shape, dtype=np.int64)
@@ -498,6 +511,7 @@ class RolloutBuffer:
             gamma=cfg.gamma,
             gae_lambda=cfg.gae_lambda,
             bootstrap_truncated=cfg.bootstrap_truncated,
+            reward_scale=cfg.reward_scale,
         )
 
     @property
@@ -565,7 +579,7 @@ class RolloutBuffer:
         """
         assert self.full, f"compute_returns() needs a full buffer; it has {self.pos} steps"
         self.advantages[:], self.value_targets[:] = gae(
-            self.rewards,
+            self.rewards if self.reward_scale == 1.0 else self.rewards * self.reward_scale,
             self.values,
             self.terminated,
             self.truncated,
