@@ -33,9 +33,10 @@ from typing import Any
 
 import numpy as np
 
+from eaa_cli.advising.reflection import Reflection
 from eaa_cli.advising.teacher import Teacher
 from eaa_cli.errors import ConfigError, is_int
-from eaa_cli.events import Advice, Explanation, Reuse
+from eaa_cli.events import Advice, Explanation, Reject, Reuse
 from eaa_cli.learners.policy import greedy_actions, sample_actions
 from eaa_cli.registry import Registry
 from eaa_cli.trees.memory import UNDECIDED, InternalModel
@@ -112,6 +113,14 @@ class Student:
     n_features, n_actions, input_mode : what the teacher's trees read (``paths.tree_inputs``)
     config : the per-step switches
     tree_id : artefact id of the tree the explanations come from (for the events)
+    reflection : reject advice that cannot apply in this env (transfer, DESIGN §5.6); None =
+        accept all advice
+    reflect_reuse : ``reflection`` also covers the internal model: a stored branch it rejects is
+        not followed (the step goes on to the teacher, then the student's own policy); False =
+        follow the internal model wherever it decides (the original)
+    distrust_until : in training episodes with index below this, an internal-model branch that
+        ``reflection`` rejects is replaced by a uniform random available action (EAA Explore;
+        0 = never)
     """
 
     learner: Any
@@ -122,6 +131,9 @@ class Student:
     input_mode: str
     config: StudentConfig = field(default_factory=StudentConfig)
     tree_id: str = ""
+    reflection: Reflection | None = None
+    reflect_reuse: bool = False
+    distrust_until: int = 0
 
     def __post_init__(self) -> None:
         n = len(self.agents)
@@ -136,6 +148,8 @@ class Student:
         self.n_explanations = [0] * n
         """explanations attached to training advice (received)"""
         self.n_reuse = [0] * n
+        self.n_reject = [0] * n
+        """advice (or branches) rejected by reflection"""
         self._kept: list[list[tuple[DecisionPath, int]]] = [[] for _ in range(n)]  # legacy rebuild
         self._pending: list[list[tuple[DecisionPath, int]]] = [[] for _ in range(n)]
 
@@ -191,6 +205,7 @@ class EpisodeResult:
     n_advice: int = 0
     n_explanations: int = 0
     n_reuse: int = 0
+    n_reject: int = 0
     stats: dict[str, float] = field(default_factory=dict)
     """learner statistics of updates done during the episode (PPO)"""
 
@@ -224,7 +239,11 @@ def run_training_episode(
     epsilon = rec.epsilon
     reuse_p = student.reuse_probability(episode_idx)
     needs_x = models is not None or (teacher is not None and teacher.tree is not None)
-    counts = [0, 0, 0]  # advice, explanations, reuse
+    counts = [0, 0, 0, 0]  # advice, explanations, reuse, rejections
+    reflection = student.reflection
+    distrust = reflection is not None and (
+        student.reflect_reuse or episode_idx < student.distrust_until
+    )
 
     obs, masks = env.reset_arrays(seed)
     rec.start(obs, masks, env.state())
@@ -256,6 +275,30 @@ def run_training_episode(
             if models is not None:
                 action, leaf, eid = models[i].decide_one(x[i])
                 if action != UNDECIDED and masks[i, action] > 0:
+                    explore = distrust and episode_idx < student.distrust_until
+                    rejection = (
+                        reflection.check(i, obs[i], models[i].path_feature_names(eid))
+                        if distrust
+                        else None
+                    )
+                    if rejection is not None:
+                        _reject(
+                            student,
+                            i,
+                            rejection,
+                            "internal_model",
+                            counts,
+                            log,
+                            episode_idx,
+                            t,
+                            clock,
+                        )
+                        if explore:  # EAA Explore: act at random on this branch
+                            avail = np.flatnonzero(masks[i])
+                            executed[i] = int(avail[rng.integers(avail.size)])
+                            continue
+                        action = UNDECIDED  # the branch is not followed; go on to (b)
+                if action != UNDECIDED and masks[i, action] > 0:
                     if reuse_p >= 1.0 or rng.random() < reuse_p:
                         executed[i] = action
                         counts[2] += 1
@@ -278,6 +321,15 @@ def run_training_episode(
                 continue
             if cfg.legacy_ask_only_before_first_tree and student.model_built:
                 continue
+            if reflection is not None:
+                tested: tuple[str, ...] = ()
+                if teacher.tree is not None and x is not None:
+                    path = teacher.tree.trees[i].explain_one(x[i])
+                    tested = tuple(c.feature_name for c in path.conditions)
+                rejection = reflection.check(i, obs[i], tested)
+                if rejection is not None:  # not consulted: no budget, no heuristic call
+                    _reject(student, i, rejection, "advice", counts, log, episode_idx, t, clock)
+                    continue
             advice = teacher.advise(
                 i,
                 student_action=int(proposal[i]),
@@ -357,8 +409,36 @@ def run_training_episode(
         n_advice=counts[0],
         n_explanations=counts[1],
         n_reuse=counts[2],
+        n_reject=counts[3],
         stats=stats,
     )
+
+
+def _reject(
+    student: Student,
+    i: int,
+    rejection: Any,
+    source: str,
+    counts: list[int],
+    log: EventLog | None,
+    episode_idx: int,
+    t: int,
+    clock: int,
+) -> None:
+    counts[3] += 1
+    student.n_reject[i] += 1
+    if log is not None:
+        log(
+            Reject(
+                episode=episode_idx,
+                step=t,
+                agent=student.agents[i],
+                reason=rejection.reason,
+                features=list(rejection.features),
+                source=source,  # type: ignore[arg-type]
+            ),
+            clock + t,
+        )
 
 
 def run_eval_episode(
@@ -372,7 +452,8 @@ def run_eval_episode(
 ) -> EpisodeResult:
     """One evaluation episode; no learning, no budget use, no storing.
 
-    ``deployed`` uses the internal model where it decides (an available action), else the greedy
+    ``deployed`` uses the internal model where it decides (an available action) and, with
+    ``student.reflect_reuse``, where reflection does not reject the branch; else the greedy
     policy; otherwise the greedy policy alone. With ``teacher`` (and ``rng``) it is the original's
     mixed protocol instead: internal model, else the teacher's free advice while budget remains
     (the heuristic is still called, so its counters advance as in the original), else an action
@@ -383,6 +464,8 @@ def run_eval_episode(
     n = learner.n_agents
     models = student.models if (deployed or teacher is not None) else None
     legacy = teacher is not None
+    reflection = student.reflection
+    reflect = reflection is not None and student.reflect_reuse  # the deployed student reflects
     needs_x = models is not None or (legacy and teacher.tree is not None)
     obs, masks = env.reset_arrays(seed)
     learner.start_episode()
@@ -407,8 +490,11 @@ def run_eval_episode(
         proposal = actions.copy()
         for i in range(n):
             if models is not None:
-                action, _, _ = models[i].decide_one(x[i])
-                if action != UNDECIDED and masks[i, action] > 0:
+                action, _, eid = models[i].decide_one(x[i])
+                if action != UNDECIDED and masks[i, action] > 0 and not (
+                    reflect
+                    and reflection.check(i, obs[i], models[i].path_feature_names(eid)) is not None
+                ):
                     actions[i] = action
                     continue
             if legacy and teacher.budget > 0:

@@ -1410,6 +1410,15 @@ class PacmanEnv(gymnasium.Env[NDArray[np.int8], np.int64]):
         return FEATURE_NAMES
 
     @property
+    def feature_set(self) -> frozenset[str]:
+        """Names of the features this env can set (all 13)."""
+        return frozenset(FEATURE_NAMES)
+
+    def local_features(self, agent_idx: int, obs_row: NDArray) -> tuple[int, ...]:
+        """Every feature is Pacman's own local sensing: all indices."""
+        return tuple(range(len(FEATURE_NAMES)))
+
+    @property
     def state_names(self) -> tuple[str, ...]:
         """One name per ``state()`` index (the observation's)."""
         return FEATURE_NAMES

@@ -537,6 +537,22 @@ class UsarEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):
         )
 
     @property
+    def feature_set(self) -> frozenset[str]:
+        """Names of the features this env can ever set: the rubble features exist only in a
+        variant with rubble (``effective_n_rubble > 0``). Transfer compares these sets."""
+        names = self.feature_names
+        if self.config.effective_n_rubble > 0:
+            return frozenset(names)
+        return frozenset(n for n in names if not n.endswith(": rubble seen"))
+
+    def local_features(self, agent_idx: int, obs_row: NDArray) -> tuple[int, ...]:
+        """Indices of the features in agent ``agent_idx``'s local view of ``obs_row``: the four
+        features of the room it stands in (its "here" flag at index ``4r + 2 + agent_idx``)."""
+        here = np.asarray(obs_row).reshape(-1)[2 + agent_idx :: 4]
+        rooms = np.flatnonzero(here > 0.5)
+        return tuple(int(4 * r + k) for r in rooms for k in range(4))
+
+    @property
     def state_names(self) -> tuple[str, ...]:
         """One name per ``state()`` index (truth, current views, beliefs; spec §1.1 order)."""
         layout = self.config.layout

@@ -699,6 +699,12 @@ class ComaLearner:
         self.n_train_episodes += 1
         return self._epsilon
 
+    def resume_schedule(self, n_train_episodes: int) -> None:
+        """Put the ε schedule where it is after ``n_train_episodes`` training episodes (a student
+        that continues training elsewhere)."""
+        self.n_train_episodes = int(n_train_episodes)
+        self._epsilon = epsilon_at(self.config, n_train_episodes)
+
     # --- acting (numpy forward pass, one step at a time) -----------------------------------------
 
     def online_recorder(self, limit: int) -> EpisodeRecorder:

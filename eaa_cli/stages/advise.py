@@ -48,8 +48,10 @@ from eaa_cli.advising.heuristics import (
     default_threshold,
     make_heuristic,
 )
+from eaa_cli.advising.reflection import FeatureShift, Reflection
 from eaa_cli.advising.student import (
     METHODS,
+    Method,
     Student,
     StudentConfig,
     run_eval_episode,
@@ -57,7 +59,7 @@ from eaa_cli.advising.student import (
     run_training_episode,
 )
 from eaa_cli.advising.teacher import Teacher
-from eaa_cli.envs import make_vec, spec
+from eaa_cli.envs import make, make_vec, spec
 from eaa_cli.errors import ConfigError, is_int
 from eaa_cli.events import Episode, Eval, EventWriter
 from eaa_cli.learners.coma import ComaConfig
@@ -80,6 +82,7 @@ __all__ = [
     "AdviseConfig",
     "AdviseSettings",
     "AdviseProgress",
+    "RunPlan",
     "advise",
     "area_under_curve",
     "LoadedRun",
@@ -261,6 +264,37 @@ class AdviseProgress:
     """deployed eval return, when this episode was an evaluation point"""
 
 
+@dataclass(frozen=True)
+class RunPlan:
+    """How a run departs from a plain advised run in the teacher's env (used by ``transfer``).
+
+    The default plan is the ``advise`` stage itself.
+    """
+
+    env_id: str | None = None
+    """env the student trains and is evaluated in; None = the teacher's"""
+    env_overrides: dict[str, Any] = field(default_factory=dict)
+    """config overrides of ``env_id``"""
+    method: Method | None = None
+    """the advising method; None = ``config.method``"""
+    shift: FeatureShift | None = None
+    """reflect with this source → target feature shift; None = accept all advice"""
+    init_policy: dict[str, Any] | None = None
+    """student weights to start from (``policy_state_dict`` form); None = fresh"""
+    init_models: list[InternalModel] | None = None
+    """internal models to start from (one per agent); None = empty"""
+    init_episodes: int = 0
+    """training episodes the student has already done (COMA: where its ε schedule resumes)"""
+    train: bool = True
+    """False: play no training episode and make no update; evaluate the starting student at
+    every evaluation point"""
+    reflect_reuse: bool = False
+    """reflection also covers the internal model's branches (``Student.reflect_reuse``)"""
+    distrust_until: int = 0
+    """training episodes in which internal-model branches that reflection rejects are replaced
+    by a uniform random action (EAA Explore)"""
+
+
 def _check_inputs(config: AdviseConfig, teacher: LoadedTeacher, tree: LoadedTree | None) -> None:
     method = METHODS.get(config.method)
     if tree is None:
@@ -397,15 +431,23 @@ def _run(
     build: Any,
     store: ArtifactStore,
     progress: Callable[[AdviseProgress], None] | None,
+    plan: RunPlan | None = None,
 ) -> dict[str, Any]:
-    method = METHODS.get(config.method)
-    eval_env = loaded.make_env()
+    plan = plan or RunPlan()
+    method = plan.method or METHODS.get(config.method)
+    env_id = plan.env_id or loaded.env_id
+    env_overrides = plan.env_overrides if plan.env_id else loaded.env_overrides
+    eval_env = make(env_id, **env_overrides)
     agents = tuple(env.possible_agents)
     n_agents = len(agents)
     policy = loaded_tree.policy if loaded_tree is not None else None
     tree_id = loaded_tree.manifest.id if loaded_tree is not None else ""
     learner_config = config.ppo if default_learner(loaded.env_id) == "ppo" else config.coma
     learner = make_learner(env, learner_config, child_seed(config.seed, "student"))
+    if plan.init_policy is not None:
+        learner.load_policy_state_dict(plan.init_policy)
+    if plan.init_episodes and hasattr(learner, "resume_schedule"):
+        learner.resume_schedule(plan.init_episodes)
     per_episode_update = learner_config is config.coma
     teacher: Teacher | None = None
     if method.uses_teacher:
@@ -428,12 +470,18 @@ def _run(
         input_mode=policy.input_mode if policy is not None else "obs",
         config=config.student_config(),
         tree_id=tree_id,
+        reflection=None if plan.shift is None else Reflection(plan.shift, env),
+        reflect_reuse=plan.reflect_reuse,
+        distrust_until=plan.distrust_until,
     )
+    if plan.init_models is not None:
+        student.models = list(plan.init_models)
+        student.model_built = True
     eval_seeds = [child_seed(config.seed, "eval", k) for k in range(config.eval_episodes)]
     # single-agent students of envs with a vectorised core play the eval episodes together
     eval_vec = (
-        make_vec(loaded.env_id, len(eval_seeds), **loaded.env_overrides)
-        if spec(loaded.env_id).vector_entry_point is not None and hasattr(learner, "policy")
+        make_vec(env_id, len(eval_seeds), **env_overrides)
+        if spec(env_id).vector_entry_point is not None and hasattr(learner, "policy")
         else None
     )
     eval_points = set(settings.eval_points)
@@ -442,7 +490,7 @@ def _run(
         "stage": "advise",
         "id": build.id,
         "seed": str(config.seed),
-        "env": loaded.env_id,
+        "env": env_id,
         "agents": ",".join(agents),
         "method": config.method,
         "heuristic": config.heuristic,
@@ -451,7 +499,9 @@ def _run(
     }
     curve: list[dict[str, Any]] = []
     training: dict[str, list] = {
-        k: [] for k in ("return", "length", "budget_left", "n_advice", "n_explanations", "n_reuse")
+        k: []
+        for k in ("return", "length", "budget_left", "n_advice", "n_explanations", "n_reuse")
+        + (("n_reject",) if plan.shift is not None else ())
     }
     budget_left = teacher.budget if teacher is not None else 0
     exhausted_at: int | None = None
@@ -497,13 +547,18 @@ def _run(
                 n_explanations=sum(student.n_explanations),
                 n_reuse=sum(student.n_reuse),
             )
+            if plan.shift is not None:
+                point["n_reject"] = sum(student.n_reject)
             curve.append(point)
             since_eval.clear()
             writer.flush()
             return point["deployed_return"]
 
         add_eval(0)
-        for j in range(settings.episodes):
+        if not plan.train:  # the starting student, evaluated at every point; nothing trains
+            for point in settings.eval_points[1:]:
+                add_eval(point)
+        for j in range(settings.episodes if plan.train else 0):
             # --- one advised training episode (COMA: then one update on its executed actions;
             # PPO updates inside the episode whenever its rollout buffer is full)
             epsilon = learner.begin_training_episode() if per_episode_update else None
@@ -540,6 +595,7 @@ def _run(
                         "n_advice": float(res.n_advice),
                         "n_explanations": float(res.n_explanations),
                         "n_reuse": float(res.n_reuse),
+                        **({"n_reject": float(res.n_reject)} if plan.shift is not None else {}),
                     },
                 ),
                 clock=clock,
@@ -551,8 +607,10 @@ def _run(
                 ("n_advice", res.n_advice),
                 ("n_explanations", res.n_explanations),
                 ("n_reuse", res.n_reuse),
+                ("n_reject", res.n_reject),
             ):
-                training[key].append(value)
+                if key in training:
+                    training[key].append(value)
             recent.append(res.episode_return)
             since_eval.append(res.episode_return)
             eval_return = add_eval(j + 1) if (j + 1) in eval_points else None
@@ -573,12 +631,12 @@ def _run(
     # --- the rest of the artefact
     torch.save(learner.policy_state_dict(), out / STUDENT_FILE)
     student_info = {
-        "env": loaded.env_id,
-        "env_overrides": loaded.env_overrides,
+        "env": env_id,
+        "env_overrides": env_overrides,
         **learner_info(learner, env),
         "teacher": loaded.manifest.id,
         "tree": tree_id or None,
-        "method": config.method,
+        "method": method.name,
         "heuristic": config.heuristic,
     }
     (out / STUDENT_INFO_FILE).write_text(json.dumps(student_info, indent=1, sort_keys=True))
@@ -607,7 +665,10 @@ def _run(
             sort_keys=True,
         )
     )
-    return _metrics(curve, settings, student, agents, exhausted_at, budget_left, clock, method)
+    metrics = _metrics(curve, settings, student, agents, exhausted_at, budget_left, clock, method)
+    if plan.shift is not None:
+        metrics["n_reject"] = sum(student.n_reject)
+    return metrics
 
 
 def area_under_curve(episodes: list[int], returns: list[float]) -> float:
@@ -657,7 +718,12 @@ def load_run(store: ArtifactStore, ref: str) -> LoadedRun:
     info = json.loads(store.file(manifest, STUDENT_INFO_FILE).read_text())
     policy = torch.load(store.file(manifest, STUDENT_FILE), weights_only=True, map_location="cpu")
     doc = json.loads(store.file(manifest, MODEL_FILE).read_text())
-    method = METHODS.get(info["method"])
+    name = info["method"]
+    method = (
+        METHODS.get(name)
+        if name in METHODS.names()
+        else Method(name, uses_teacher=False, uses_memory=bool(doc["models"]))
+    )
     student = Student(
         learner=learner_from_info(info, policy),
         agents=tuple(info["agents"]),

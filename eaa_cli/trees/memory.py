@@ -217,6 +217,11 @@ class InternalModel:
                 return UNDECIDED, -1, -1
             node = nxt
 
+    def path_feature_names(self, explanation_id: int) -> tuple[str, ...]:
+        """Names of the features tested on stored explanation ``explanation_id``'s path."""
+        nodes = self._explanations[explanation_id]["node_ids"]
+        return tuple(self._split[n][2] for n in nodes[:-1])
+
     def _compile(self) -> tuple:
         if self._arrays is None:
             ids = list(self._split) + list(self._leaf)
