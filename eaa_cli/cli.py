@@ -666,22 +666,169 @@ def advise_cmd(
         as_json,
     ) as bar:
         task = bar.add_task("advise", total=episodes, ret=0.0, budget="-", size=0, ev="-")
-
-        def on_progress(p) -> None:
-            fields = {
-                "ret": p.recent_return,
-                "budget": p.budget_left,
-                "size": p.internal_model_size,
-            }
-            if p.eval_return is not None:
-                fields["ev"] = f"{p.eval_return:.2f}"
-            bar.update(task, completed=p.episode, total=p.n_episodes, **fields)
+        on_progress = _run_progress(bar, task)
 
         manifest = advise(
             config,
             teacher,
             tree,
             store,
+            name=name,
+            force=force,
+            command=["eaa", *sys.argv[1:]],
+            progress=on_progress,
+        )
+    _render_manifest_summary(manifest, store, as_json, title="run")
+
+
+def _run_progress(bar, task):
+    """The progress callback of an advised run (``advise``, ``transfer``) for a rich bar."""
+
+    def on_progress(p) -> None:
+        fields = {"ret": p.recent_return, "budget": p.budget_left, "size": p.internal_model_size}
+        if p.eval_return is not None:
+            fields["ev"] = f"{p.eval_return:.2f}"
+        bar.update(task, completed=p.episode, total=p.n_episodes, **fields)
+
+    return on_progress
+
+
+class TransferMethod(str, Enum):
+    """Transfer methods (``eaa_cli.stages.transfer.TRANSFER_METHODS``)."""
+
+    eaa = "eaa"
+    aa = "aa"
+    scratch = "scratch"
+    nn_transfer = "nn-transfer"
+    nn_pretrain = "nn-pretrain"
+    continue_ = "continue"
+
+
+@app.command("transfer")
+@_user_errors
+def transfer_cmd(
+    ctx: typer.Context,
+    target_env: Annotated[
+        str, typer.Option("--target-env", help="Env the student learns in (eaa envs list).")
+    ],
+    teacher: Annotated[
+        str | None,
+        typer.Option("--teacher", help="Source teacher artefact id or name (not for continue)."),
+    ] = None,
+    tree: Annotated[
+        str | None,
+        typer.Option("--tree", help="Tree distilled from the teacher (needed for eaa)."),
+    ] = None,
+    from_run: Annotated[
+        str | None,
+        typer.Option("--from-run", help="continue: the EAA run (in the source env) to go on from."),
+    ] = None,
+    method: Annotated[
+        TransferMethod,
+        typer.Option(
+            "--method",
+            help="eaa, aa, scratch, nn-transfer, nn-pretrain, or continue (no teacher).",
+        ),
+    ] = TransferMethod.eaa,
+    heuristic: Annotated[
+        HeuristicName, typer.Option("--heuristic", help="When the teacher advises.")
+    ] = HeuristicName.mistake,
+    teacher_mode: Annotated[
+        TeacherMode,
+        typer.Option("--teacher-mode", help="network (network + tree), or the tree alone."),
+    ] = TeacherMode.network,
+    always_accept: Annotated[
+        bool, typer.Option("--always-accept", help="Take every advice (no reflection; ablation).")
+    ] = False,
+    reflect: Annotated[
+        bool,
+        typer.Option("--reflect", help="continue: explore where reflection rejects the tree."),
+    ] = False,
+    reflect_reuse: Annotated[
+        bool,
+        typer.Option(
+            "--reflect-reuse/--no-reflect-reuse",
+            help="Reflection also covers the internal model (off = the original).",
+        ),
+    ] = True,
+    explore_episodes: Annotated[
+        int,
+        typer.Option("--explore-episodes", min=0, help="continue --reflect: exploring episodes."),
+    ] = 500,
+    episodes: Annotated[
+        int | None,
+        typer.Option(
+            "--episodes",
+            min=1,
+            help="Target training episodes (default 30000).",
+            show_default=False,
+        ),
+    ] = None,
+    budget: Annotated[
+        int | None,
+        typer.Option(
+            "--budget", help="Advised pairs (default per env family).", show_default=False
+        ),
+    ] = None,
+    eval_every: Annotated[
+        int | None,
+        typer.Option(
+            "--eval-every",
+            min=1,
+            help="Episodes between evaluations (default episodes // 200).",
+            show_default=False,
+        ),
+    ] = None,
+    eval_episodes: Annotated[
+        int, typer.Option("--eval-episodes", min=1, help="Greedy episodes per evaluation.")
+    ] = 20,
+    seed: SeedOpt = 0,
+    name: NameOpt = None,
+    force: ForceOpt = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Train a student in a target env, advised by a teacher from a source env (or not).
+
+    Examples: eaa transfer --teacher teacher-4room-norubble --tree tree-4room-norubble
+    --target-env usar-4room-rubble3 --heuristic early ;
+    eaa transfer --teacher teacher-4room-norubble --target-env usar-4room-rubble3 --method scratch ;
+    eaa transfer --from-run src-eaa --target-env usar-4room-rubble3 --method continue --reflect
+    """
+    from eaa_cli.stages.transfer import TransferConfig, transfer
+
+    config = TransferConfig(
+        target_env=target_env,
+        method=method.value,
+        heuristic=heuristic.value,
+        teacher_mode=teacher_mode.value,
+        always_accept=always_accept,
+        reflect=reflect,
+        reflect_reuse=reflect_reuse,
+        explore_episodes=explore_episodes,
+        episodes=episodes,
+        budget=budget,
+        eval_every=eval_every,
+        eval_episodes=eval_episodes,
+        seed=seed,
+    )
+    store = _store(ctx)
+    with _stage_progress(
+        f"[bold]transfer[/bold] {method.value} → {target_env}",
+        (
+            "return {task.fields[ret]:.2f}  budget {task.fields[budget]}  "
+            "model {task.fields[size]}  eval {task.fields[ev]}"
+        ),
+        as_json,
+    ) as bar:
+        task = bar.add_task("transfer", total=episodes, ret=0.0, budget="-", size=0, ev="-")
+        on_progress = _run_progress(bar, task)
+
+        manifest = transfer(
+            config,
+            store,
+            teacher=teacher,
+            tree=tree,
+            from_run=from_run,
             name=name,
             force=force,
             command=["eaa", *sys.argv[1:]],

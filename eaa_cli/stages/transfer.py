@@ -1,0 +1,316 @@
+"""Stage ``transfer``: a student learns in a target env, with a teacher from a source env or none.
+
+Paper §V-C and Figs. 6–7 (spec/usar_original.md §6, DESIGN.md §5.6). The source is the env the
+teacher (or the pretrained student) was trained in; the target is ``target_env``, which must have
+the same agents, actions and observation size. Methods (:data:`TRANSFER_METHODS`):
+
+- ``eaa``: EAA advised by the source teacher, in ``teacher_mode`` ``network`` (its network picks
+  the action, the tree explains; the original's ``1-dt+nn``) or ``tree`` (the tree is the whole
+  teacher, I(s) from the student's own logits; ``3-dt``: no network is ever queried). The student
+  reflects (:mod:`eaa_cli.advising.reflection`): advice is refused when its explanation tests a
+  feature only the source has, or when a feature only the target has is active in the agent's
+  local view; a refusal spends no budget and logs a ``/reject`` event. ``always_accept`` is the
+  ablation (no reflection).
+- ``aa``: plain action advising with the same reflection (its second clause: there is no path).
+- ``scratch``: the student alone in the target env from random weights.
+- ``nn-transfer``: the source teacher's network, evaluated in the target and never trained.
+- ``nn-pretrain``: the student starts from the source teacher's weights (fresh optimisers, a fresh
+  ε schedule) and trains in the target with no advice.
+- ``continue``: no teacher in the target (Fig. 7). A student trained with EAA in the source
+  (``from_run``, an ``eaa advise`` run) continues in the target with its weights, ε schedule and
+  internal models. With ``reflect`` it distrusts the internal-model branches that reflection
+  rejects during its first ``explore_episodes`` target episodes and acts at random there instead
+  ("EAA Explore"); afterwards, and always without ``reflect``, it follows its tree as is (the
+  original's ``2-no_advice_target``).
+
+Writes a ``run`` artefact (stage ``transfer``) with the same files, curves and events as
+``advise``; its config records the source and target envs and the feature shift, and its
+metrics add ``n_reject``. Inputs: ``[teacher, tree]`` (or ``[teacher]``), or ``[run]`` for
+``continue``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+import torch
+
+from eaa_cli.advising.reflection import FeatureShift, check_compatible
+from eaa_cli.advising.student import Method
+from eaa_cli.envs import make, spec
+from eaa_cli.errors import ConfigError, is_int
+from eaa_cli.learners.coma import ComaConfig
+from eaa_cli.seeding import single_threaded
+from eaa_cli.stages.advise import (
+    MODEL_FILE,
+    STUDENT_FILE,
+    STUDENT_INFO_FILE,
+    AdviseConfig,
+    AdviseProgress,
+    RunPlan,
+    _check_inputs,
+    _run,
+    settings_family,
+)
+from eaa_cli.stages.distill import load_tree
+from eaa_cli.stages.teachers import load_teacher
+from eaa_cli.store import ArtifactStore, Manifest
+from eaa_cli.trees.memory import InternalModel
+
+__all__ = ["TransferConfig", "TRANSFER_METHODS", "DEFAULT_TRANSFER_EPISODES", "transfer"]
+
+logger = logging.getLogger(__name__)
+
+TRANSFER_METHODS: tuple[str, ...] = (
+    "eaa",
+    "aa",
+    "scratch",
+    "nn-transfer",
+    "nn-pretrain",
+    "continue",
+)
+"""What ``eaa transfer --method`` accepts (see the module docstring)."""
+
+DEFAULT_TRANSFER_EPISODES = 30000
+"""Target episodes (the paper's transfer runs: 30,000)."""
+
+_ADVISE_METHOD = {
+    "eaa": "eaa",
+    "aa": "aa",
+    "scratch": "none",
+    "nn-transfer": "none",
+    "nn-pretrain": "none",
+    "continue": "none",
+}
+_CONTINUE = Method("continue", uses_teacher=False, uses_memory=True)
+
+
+@dataclass(frozen=True, kw_only=True)
+class TransferConfig:
+    """Everything that determines a transfer run besides its inputs (and so its artefact id)."""
+
+    target_env: str
+    """registered env id the student learns in (`eaa envs list`), e.g. usar-4room-rubble3"""
+    target_overrides: dict[str, Any] = field(default_factory=dict)
+    """config overrides of the target env"""
+    method: str = "eaa"
+    """eaa, aa, scratch, nn-transfer, nn-pretrain or continue (module docstring)"""
+    heuristic: str = "mistake"
+    """advising heuristic of eaa / aa: early, alternative, importance or mistake"""
+    teacher_mode: Literal["network", "tree"] = "network"
+    """eaa / aa: network (network + tree, 1-dt+nn) or tree (tree only, 3-dt)"""
+    always_accept: bool = False
+    """eaa / aa: take every piece of advice (the ablation; no reflection)"""
+    reflect: bool = False
+    """continue: distrust internal-model branches that reflection rejects (EAA Explore)"""
+    reflect_reuse: bool = True
+    """eaa / continue with reflect: reflection also covers the internal model, so a stored branch
+    it rejects is not followed and the student's own policy acts there; False = the original,
+    which followed its internal tree wherever it decided"""
+    explore_episodes: int = 500
+    """continue with reflect: target episodes during which rejected branches are explored
+    (original: 500)"""
+    episodes: int | None = None
+    """target training episodes; None = 30,000 (the paper)"""
+    budget: int | None = None
+    """eaa / aa: advised (agent, step) pairs; None = the target family's (4-room 10,000)"""
+    threshold: float | None = None
+    """importance threshold of importance / mistake; None = per env family"""
+    alternative_every: int | None = None
+    """alternative heuristic period; None = per env family"""
+    eval_every: int | None = None
+    """training episodes between evaluations; None = max(1, episodes // 200)"""
+    eval_episodes: int = 20
+    """greedy episodes per evaluation point"""
+    seed: int = 0
+    """the one seed every random draw derives from"""
+    coma: ComaConfig = field(default_factory=ComaConfig)
+    """the student's COMA hyperparameters (the original's values)"""
+
+    def __post_init__(self) -> None:
+        if self.method not in TRANSFER_METHODS:
+            raise ConfigError(
+                f"'method' must be one of {', '.join(TRANSFER_METHODS)}; got {self.method!r}."
+            )
+        spec(self.target_env)  # UnknownNameError with "did you mean"
+        if not is_int(self.explore_episodes) or self.explore_episodes < 0:
+            raise ConfigError(
+                f"'explore_episodes' must be an int >= 0; got {self.explore_episodes!r}."
+            )
+        for name in ("always_accept", "reflect", "reflect_reuse"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"'{name}' must be a bool; got {getattr(self, name)!r}.")
+        if self.reflect and self.method != "continue":
+            raise ConfigError(
+                f"'reflect' is for method 'continue' (a student with no teacher); method "
+                f"{self.method!r} reflects unless --always-accept"
+            )
+        if self.always_accept and self.method not in ("eaa", "aa"):
+            raise ConfigError(
+                f"'always_accept' needs advice (method eaa or aa); got method {self.method!r}"
+            )
+        self.advise_config()  # validates the shared fields
+
+    def advise_config(self) -> AdviseConfig:
+        """The advised-run settings this transfer run shares with ``advise``."""
+        return AdviseConfig(
+            heuristic=self.heuristic,
+            method=_ADVISE_METHOD[self.method],
+            episodes=self.episodes or DEFAULT_TRANSFER_EPISODES,
+            budget=self.budget,
+            threshold=self.threshold,
+            alternative_every=self.alternative_every,
+            eval_every=self.eval_every,
+            eval_episodes=self.eval_episodes,
+            teacher_mode=self.teacher_mode,
+            seed=self.seed,
+            coma=self.coma,
+        )
+
+    @property
+    def uses_teacher(self) -> bool:
+        """True for the methods a source teacher advises (eaa, aa)."""
+        return self.method in ("eaa", "aa")
+
+
+@single_threaded()
+def transfer(
+    config: TransferConfig,
+    store: ArtifactStore,
+    *,
+    teacher: str | None = None,
+    tree: str | None = None,
+    from_run: str | None = None,
+    name: str | None = None,
+    force: bool = False,
+    command: list[str] | None = None,
+    progress: Callable[[AdviseProgress], None] | None = None,
+) -> Manifest:
+    """Run the transfer of ``config`` and return the ``run`` artefact's manifest.
+
+    ``teacher`` (and ``tree`` for eaa, or for a tree-only teacher) name the source teacher; method
+    ``continue`` takes ``from_run`` instead. A finished artefact with the same id is returned as is
+    unless ``force``.
+
+    Raises
+    ------
+    ConfigError : a needed input is missing, or the target env's agents, actions or observation
+        size differ from the source env's.
+    ArtifactNotFoundError, WrongArtifactKindError, CorruptArtifactError : a bad input artefact.
+    """
+    started = time.perf_counter()
+    plan_kw: dict[str, Any] = {}
+    source_run: Manifest | None = None
+    if config.method == "continue":
+        if from_run is None:
+            raise ConfigError(
+                "method 'continue' needs the source student: pass --from-run RUN (an `eaa "
+                "advise --method eaa` run in the source env)"
+            )
+        if teacher is not None or tree is not None:
+            raise ConfigError(
+                "method 'continue' takes --from-run only (the run names its teacher and tree)"
+            )
+        source_run = store.resolve(from_run, kind="run")
+        info = json.loads(store.file(source_run, STUDENT_INFO_FILE).read_text())
+        if info.get("method") != "eaa" or not info.get("tree"):
+            raise ConfigError(
+                f"run {source_run.id} is a {info.get('method')!r} run; --from-run needs an EAA "
+                f"run (it continues with its internal models)"
+            )
+        teacher, tree = info["teacher"], info["tree"]
+        models_doc = json.loads(store.file(source_run, MODEL_FILE).read_text())
+        plan_kw.update(
+            init_policy=torch.load(
+                store.file(source_run, STUDENT_FILE), weights_only=True, map_location="cpu"
+            ),
+            init_models=[InternalModel.from_dict(m) for m in models_doc["models"]],
+            init_episodes=int(source_run.metrics["episodes"]),
+            method=_CONTINUE,
+            distrust_until=config.explore_episodes if config.reflect else 0,
+        )
+    elif from_run is not None:
+        raise ConfigError(f"--from-run is for method 'continue'; got method {config.method!r}")
+    if teacher is None:
+        raise ConfigError(f"method {config.method!r} needs the source teacher; pass --teacher")
+    if config.method == "scratch" and tree is not None:
+        raise ConfigError("method 'scratch' uses no tree; drop --tree")
+    loaded = load_teacher(store, teacher)
+    loaded_tree = load_tree(store, tree) if tree is not None else None
+    advise_config = config.advise_config()
+    if config.method != "continue":
+        _check_inputs(advise_config, loaded, loaded_tree)
+    if config.teacher_mode == "tree" and config.method == "aa" and loaded_tree is None:
+        raise ConfigError("teacher_mode 'tree' needs a tree; pass --tree")
+    source_env = loaded.make_env()
+    target_env = make(config.target_env, **config.target_overrides)
+    check_compatible(source_env, target_env, source=loaded.env_id, target=config.target_env)
+    if spec(config.target_env).family != spec(loaded.env_id).family:
+        raise ConfigError(
+            f"target env {config.target_env} is not of the teacher's env family "
+            f"({spec(loaded.env_id).family}); pick a variant of {loaded.env_id}"
+        )
+    shift = FeatureShift.between(
+        source_env, target_env, source=loaded.env_id, target=config.target_env
+    )
+    reflects = (config.uses_teacher and not config.always_accept) or config.reflect
+    if config.method in ("nn-transfer", "nn-pretrain"):
+        plan_kw["init_policy"] = loaded.learner.policy_state_dict()
+    plan = RunPlan(
+        env_id=config.target_env,
+        env_overrides=dict(config.target_overrides),
+        shift=shift if reflects else None,
+        reflect_reuse=reflects and config.reflect_reuse,
+        train=config.method != "nn-transfer",
+        **plan_kw,
+    )
+    family = settings_family(config.target_env, target_env)
+    settings = advise_config.settings(family)
+    inputs = (
+        [source_run.id]
+        if source_run is not None
+        else [loaded.manifest.id] + ([loaded_tree.manifest.id] if loaded_tree else [])
+    )
+    doc = asdict(config)
+    doc.update(
+        source_env=loaded.env_id,
+        source_overrides=loaded.env_overrides,
+        feature_shift=shift.to_dict(),
+        settings=asdict(settings),
+    )
+    with store.build(
+        kind="run",
+        stage="transfer",
+        config=doc,
+        inputs=inputs,
+        seed=config.seed,
+        command=command or [],
+        force=force,
+    ) as build:
+        if build.reused:
+            logger.info("run %s already built; reusing it", build.id)
+        else:
+            build.metrics = _run(
+                advise_config,
+                settings,
+                loaded,
+                loaded_tree,
+                target_env,
+                build,
+                store,
+                progress,
+                plan,
+            )
+            build.metrics["transfer_method"] = config.method
+            build.wall_time_s = time.perf_counter() - started
+    manifest = build.manifest
+    assert manifest is not None
+    if name:
+        store.set_name(name, manifest.id)
+        manifest = store.resolve(manifest.id)
+    return manifest
