@@ -26,7 +26,7 @@ topic             schema                  one message per
 ``/eval``         ``eaa.Eval.v1``         evaluation point (mean/std return over n episodes)
 ``/advice``       ``eaa.Advice.v1``       piece of advice given by a teacher
 ``/explanation``  ``eaa.Explanation.v1``  decision path attached to a piece of advice
-``/reuse``        ``eaa.Reuse.v1``        action decided by the student's internal model
+``/reuse``        ``eaa.Reuse.v2``        action reused from the internal model / advice memory
 ``/reject``       ``eaa.Reject.v1``       advice or stored branch rejected by reflection
 ================  ======================  =====================================================
 
@@ -420,8 +420,8 @@ class Explanation:
 
 
 @dataclass(frozen=True, kw_only=True)
-class Reuse:
-    """The student's internal model decided an action from stored explanations."""
+class ReuseV1:
+    """The student's internal model decided an action from stored explanations (v1, read only)."""
 
     SCHEMA_NAME: ClassVar[str] = "eaa.Reuse.v1"
     TOPIC: ClassVar[str] = "/reuse"
@@ -432,6 +432,29 @@ class Reuse:
     leaf_id: int = field(metadata=_doc("leaf of the internal model that decided"))
     action: int = field(metadata=_doc("action taken"))
     explanation_ids: list[int] = field(metadata=_doc("stored explanations that cover the state"))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Reuse:
+    """The student reused stored advice: its internal model or its advice memory decided."""
+
+    SCHEMA_NAME: ClassVar[str] = "eaa.Reuse.v2"
+    TOPIC: ClassVar[str] = "/reuse"
+
+    episode: int = field(metadata=_doc("training episode index, 0-based"))
+    step: int = field(metadata=_doc("step within the episode, 0-based"))
+    agent: str = field(metadata=_doc("acting agent"))
+    leaf_id: int = field(
+        metadata=_doc("leaf of the internal model that decided; -1 for an advice memory")
+    )
+    action: int = field(metadata=_doc("action taken"))
+    explanation_ids: list[int] = field(
+        metadata=_doc("stored explanations that cover the state (empty for an advice memory)")
+    )
+    memory_key: str | None = field(
+        default=None,
+        metadata=_doc("advice-memory key of the observation (short hex digest); null for EAA"),
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -454,6 +477,7 @@ class Reject:
 for _cls in (Episode, Eval, Advice, Explanation, Reuse, Reject):
     _event_type(_cls)
 del _cls
+_event_type(ReuseV1, current=False)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -154,7 +154,8 @@ def test_registry_maps_topics_to_versioned_dataclasses():
     ]
     for topic, cls in EVENT_TYPES.items():
         assert cls.TOPIC == topic
-        assert cls.SCHEMA_NAME == f"eaa.{cls.__name__}.v1"
+        version = "v2" if cls is Reuse else "v1"  # Reuse.v2 added the advice-memory key
+        assert cls.SCHEMA_NAME == f"eaa.{cls.__name__}.{version}"
         assert cls.__dataclass_params__.frozen
         assert all(f.kw_only for f in dataclasses.fields(cls))
 
@@ -236,8 +237,20 @@ def test_payload_is_compact_sorted_json(tmp_path):
     with open(path, "rb") as f:
         [(_, _, message)] = list(make_reader(f).iter_messages())
     assert message.data == (
-        b'{"action":4,"agent":"medic","episode":0,"explanation_ids":[1,2],"leaf_id":3,"step":1}'
+        b'{"action":4,"agent":"medic","episode":0,"explanation_ids":[1,2],"leaf_id":3,'
+        b'"memory_key":null,"step":1}'
     )
+
+
+def test_reuse_v1_logs_stay_readable(tmp_path):
+    """Runs written before Reuse.v2 (no memory key) still read back, under the /reuse topic."""
+    from eaa_cli.events import ReuseV1
+
+    old = ReuseV1(episode=0, step=1, agent="medic", leaf_id=3, action=4, explanation_ids=[1])
+    path = write_log(tmp_path / "events.mcap", [(1, old)])
+    [(topic, event)] = list(read_events(path))
+    assert topic == "/reuse" and event["leaf_id"] == 3 and "memory_key" not in event
+    assert summarize(path)["counts"]["/reuse"] == 1
 
 
 def test_same_events_give_byte_identical_files(tmp_path):
@@ -315,7 +328,7 @@ def test_writer_contract_violations(tmp_path):
         bad = dataclasses.replace(ONE_OF_EACH[1][1], conditions=[bad_op])
         with pytest.raises(TypeError, match=r"eaa.Explanation.v1.conditions\[\].op must be one of"):
             w.write(bad, clock=5)
-        with pytest.raises(TypeError, match=r"eaa.Reuse.v1.action must be an int; got 1.5"):
+        with pytest.raises(TypeError, match=r"eaa.Reuse.v2.action must be an int; got 1.5"):
             w.write(dataclasses.replace(reuse, action=1.5), clock=5)
     w.close()  # idempotent
     with pytest.raises(Exception, match="'chunk_size' must be an int >= 1; got 0."):
