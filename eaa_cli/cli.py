@@ -552,6 +552,17 @@ class AdviseMethod(str, Enum):
     eaa = "eaa"
     aa = "aa"
     none = "none"
+    qchange = "qchange"
+    decay_reuse = "decay-reuse"
+    reuse_budget = "reuse-budget"
+    random = "random"
+
+
+class ReuseVariant(str, Enum):
+    """Parameters and rules of the memory-based methods (``eaa_cli.advising.reuse``)."""
+
+    eaa = "eaa"
+    zhu = "zhu"
 
 
 class TeacherMode(str, Enum):
@@ -575,8 +586,18 @@ def advise_cmd(
     ] = HeuristicName.mistake,
     method: Annotated[
         AdviseMethod,
-        typer.Option("--method", help="eaa: with explanations; aa: advice only; none."),
+        typer.Option(
+            "--method",
+            help=(
+                "eaa: with explanations; aa: advice only; none; qchange, decay-reuse, "
+                "reuse-budget: advice memory (Zhu et al.); random: uniform actions."
+            ),
+        ),
     ] = AdviseMethod.eaa,
+    reuse_variant: Annotated[
+        ReuseVariant,
+        typer.Option("--reuse-variant", help="Memory methods: the EAA code's rules, or Zhu's."),
+    ] = ReuseVariant.eaa,
     budget: Annotated[
         int | None,
         typer.Option(
@@ -654,6 +675,7 @@ def advise_cmd(
         teacher_mode=teacher_mode.value,
         legacy_eval=legacy_eval,
         allow_foreign_tree=allow_foreign_tree,
+        reuse_variant=reuse_variant.value,
         seed=seed,
     )
     store = _store(ctx)
@@ -704,6 +726,13 @@ class TransferMethod(str, Enum):
     continue_ = "continue"
 
 
+class TransferTeacherMode(str, Enum):
+    """Who advises in a transfer run: the network with its tree, or the tree alone."""
+
+    nn_tree = "nn+tree"
+    tree = "tree"
+
+
 @app.command("transfer")
 @_user_errors
 def transfer_cmd(
@@ -734,9 +763,9 @@ def transfer_cmd(
         HeuristicName, typer.Option("--heuristic", help="When the teacher advises.")
     ] = HeuristicName.mistake,
     teacher_mode: Annotated[
-        TeacherMode,
-        typer.Option("--teacher-mode", help="network (network + tree), or the tree alone."),
-    ] = TeacherMode.network,
+        TransferTeacherMode,
+        typer.Option("--teacher-mode", help="nn+tree (network advises, tree explains) or tree."),
+    ] = TransferTeacherMode.nn_tree,
     always_accept: Annotated[
         bool, typer.Option("--always-accept", help="Take every advice (no reflection; ablation).")
     ] = False,

@@ -142,7 +142,15 @@ def test_confidence_filter() -> None:
 
 
 def test_methods_registry() -> None:
-    assert sorted(METHODS.names()) == ["aa", "eaa", "none"]
+    assert sorted(METHODS.names()) == [
+        "aa",
+        "decay-reuse",
+        "eaa",
+        "none",
+        "qchange",
+        "random",
+        "reuse-budget",
+    ]
     with pytest.raises(UnknownNameError, match="eaa"):
         METHODS.get("eea")
 

@@ -32,13 +32,16 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from eaa_cli.advising.reflection import Reflection
+from eaa_cli.advising.reuse import REUSE_RULES, ReuseMemory
 from eaa_cli.advising.teacher import Teacher
 from eaa_cli.errors import ConfigError, is_int
 from eaa_cli.events import Advice, Explanation, Reject, Reuse
 from eaa_cli.learners.policy import greedy_actions, sample_actions
 from eaa_cli.registry import Registry
+from eaa_cli.seeding import make_rng
 from eaa_cli.trees.memory import UNDECIDED, InternalModel
 from eaa_cli.trees.paths import Explanation as DecisionPath
 from eaa_cli.trees.paths import tree_inputs
@@ -62,18 +65,38 @@ EventLog = Callable[[Any, int], None]
 
 @dataclass(frozen=True)
 class Method:
-    """An advising method: whether a teacher advises and whether the student keeps explanations."""
+    """An advising method: whether a teacher advises and what the student keeps of it."""
 
     name: str
     uses_teacher: bool
     uses_memory: bool
+    """keeps explanations in an internal model (EAA)"""
+    reuse_rule: str | None = None
+    """keeps advice in a memory keyed by the exact observation, reused by this rule of
+    :data:`~eaa_cli.advising.reuse.REUSE_RULES` (the baselines of Zhu et al.); None = no memory"""
+    random_actions: bool = False
+    """acts uniformly at random among the available actions at every step (and learns from it)"""
+
+    @property
+    def deploys_memory(self) -> bool:
+        """True if the deployed student consults what it stored (internal model or memory)."""
+        return self.uses_memory or self.reuse_rule is not None
 
 
 METHODS: Registry[Method] = Registry("method")
-"""``eaa`` (advice + explanations + internal model), ``aa`` (advice only), ``none``."""
+"""``eaa`` (advice + explanations + internal model), ``aa`` (advice only), ``none`` (no
+teacher), the memory-based reuse baselines ``qchange``, ``decay-reuse``, ``reuse-budget`` (advice
+asked with a fixed probability and remembered per exact observation) and ``random`` (uniform
+random actions)."""
 METHODS.register("eaa", Method("eaa", uses_teacher=True, uses_memory=True))
 METHODS.register("aa", Method("aa", uses_teacher=True, uses_memory=False))
 METHODS.register("none", Method("none", uses_teacher=False, uses_memory=False))
+for _rule in REUSE_RULES.names():
+    METHODS.register(_rule, Method(_rule, uses_teacher=True, uses_memory=False, reuse_rule=_rule))
+del _rule
+METHODS.register(
+    "random", Method("random", uses_teacher=False, uses_memory=False, random_actions=True)
+)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -113,6 +136,7 @@ class Student:
     n_features, n_actions, input_mode : what the teacher's trees read (``paths.tree_inputs``)
     config : the per-step switches
     tree_id : artefact id of the tree the explanations come from (for the events)
+    reuse : the advice memory of a memory-based method (``method.reuse_rule``), else None
     reflection : reject advice that cannot apply in this env (transfer, DESIGN §5.6); None =
         accept all advice
     reflect_reuse : ``reflection`` also covers the internal model: a stored branch it rejects is
@@ -134,6 +158,7 @@ class Student:
     reflection: Reflection | None = None
     reflect_reuse: bool = False
     distrust_until: int = 0
+    reuse: ReuseMemory | None = None
 
     def __post_init__(self) -> None:
         n = len(self.agents)
@@ -250,6 +275,8 @@ def run_training_episode(
     learner.start_episode()
     if teacher is not None:
         teacher.start_episode()
+    if student.reuse is not None:
+        student.reuse.start_episode()
     prev = np.full(n, -1, dtype=np.int64)
     terminated, t = False, 0
     while t < limit:
@@ -271,6 +298,29 @@ def run_training_episode(
             )
         executed = proposal.copy()
         for i in range(n):
+            if student.method.random_actions:  # the "random action" reference
+                avail = np.flatnonzero(masks[i])
+                executed[i] = int(avail[rng.integers(avail.size)])
+                continue
+            if student.reuse is not None:  # memory-based reuse baselines: their own step
+                _memory_step(
+                    student,
+                    teacher,
+                    i,
+                    obs[i],
+                    masks[i],
+                    logits[i],
+                    int(proposal[i]),
+                    executed,
+                    counts,
+                    rng,
+                    log,
+                    episode_idx,
+                    t,
+                    clock,
+                    heuristic,
+                )
+                continue
             # --- (a) the internal model decides, and the reuse coin says yes
             if models is not None:
                 action, leaf, eid = models[i].decide_one(x[i])
@@ -350,19 +400,7 @@ def run_training_episode(
                     student._store(i, path, advice.action)
             if log is not None:
                 log(
-                    Advice(
-                        episode=episode_idx,
-                        step=t,
-                        agent=agents[i],
-                        heuristic=heuristic,
-                        importance=advice.importance,
-                        teacher_action=advice.action,
-                        student_action=int(proposal[i]),
-                        executed_action=advice.action,
-                        budget_left=advice.budget_left,
-                        explanation_attached=path is not None,
-                        no_explanation_reason=advice.no_explanation_reason,
-                    ),
+                    _advice_event(advice, agents[i], heuristic, int(proposal[i]), episode_idx, t),
                     clock + t,
                 )
                 if path is not None:
@@ -414,6 +452,83 @@ def run_training_episode(
     )
 
 
+def _advice_event(
+    advice: Any, agent: str, heuristic: str, student_action: int, episode_idx: int, t: int
+) -> Advice:
+    return Advice(
+        episode=episode_idx,
+        step=t,
+        agent=agent,
+        heuristic=heuristic,
+        importance=advice.importance,
+        teacher_action=advice.action,
+        student_action=student_action,
+        executed_action=advice.action,
+        budget_left=advice.budget_left,
+        explanation_attached=advice.explanation is not None,
+        no_explanation_reason=advice.no_explanation_reason,
+    )
+
+
+def _memory_step(
+    student: Student,
+    teacher: Teacher | None,
+    i: int,
+    obs_row: NDArray,
+    mask: NDArray,
+    logits: NDArray,
+    proposal: int,
+    executed: NDArray,
+    counts: list[int],
+    rng: np.random.Generator,
+    log: EventLog | None,
+    episode_idx: int,
+    t: int,
+    clock: int,
+    heuristic: str,
+) -> None:
+    """One agent's step under a memory-based reuse baseline (spec/baselines.md §2): reuse the
+    remembered advice of this exact observation if the rule says so; else, with budget left and
+    the ask coin, take the teacher's action and remember it; else keep the student's proposal."""
+    memory = student.reuse
+    assert memory is not None
+    key = memory.key(obs_row)
+    budget = teacher.budget if teacher is not None else 0
+    action = memory.decide(
+        i, key, training=True, rng=rng, budget_left=budget, logits=logits, mask=mask
+    )
+    if action is not None:
+        executed[i] = action
+        counts[2] += 1
+        student.n_reuse[i] += 1
+        if log is not None:
+            log(
+                Reuse(
+                    episode=episode_idx,
+                    step=t,
+                    agent=student.agents[i],
+                    leaf_id=-1,
+                    action=int(action),
+                    explanation_ids=[],
+                    memory_key=memory.key_repr(key),
+                ),
+                clock + t,
+            )
+        return
+    if teacher is None or budget <= 0 or not memory.wants_advice(i, key, rng=rng):
+        return
+    advice = teacher.advise(i, student_action=proposal, tree_input=None, training=True)
+    assert advice is not None, "a memory-based method's teacher advises whenever asked"
+    executed[i] = advice.action
+    memory.store(i, key, advice.action, logits=logits)
+    counts[0] += 1
+    student.n_advice[i] += 1
+    if log is not None:
+        log(
+            _advice_event(advice, student.agents[i], heuristic, proposal, episode_idx, t), clock + t
+        )
+
+
 def _reject(
     student: Student,
     i: int,
@@ -452,7 +567,8 @@ def run_eval_episode(
 ) -> EpisodeResult:
     """One evaluation episode; no learning, no budget use, no storing.
 
-    ``deployed`` uses the internal model where it decides (an available action) and, with
+    ``deployed`` uses the advice memory of a memory-based method where its rule reuses (no
+    asking, nothing changes), or the internal model where it decides (an available action) and, with
     ``student.reflect_reuse``, where reflection does not reject the branch; else the greedy
     policy; otherwise the greedy policy alone. With ``teacher`` (and ``rng``) it is the original's
     mixed protocol instead: internal model, else the teacher's free advice while budget remains
@@ -466,6 +582,8 @@ def run_eval_episode(
     legacy = teacher is not None
     reflection = student.reflection
     reflect = reflection is not None and student.reflect_reuse  # the deployed student reflects
+    memory = student.reuse if deployed and not legacy else None
+    reuse_rng = make_rng(seed, "eval-reuse") if memory is not None else None
     needs_x = models is not None or (legacy and teacher.tree is not None)
     obs, masks = env.reset_arrays(seed)
     learner.start_episode()
@@ -489,11 +607,28 @@ def run_eval_episode(
             teacher.observe(obs, masks, x, student_logits=logits)
         proposal = actions.copy()
         for i in range(n):
+            if memory is not None:  # the deployed memory baseline: reuse, never ask
+                action = memory.decide(
+                    i,
+                    memory.key(obs[i]),
+                    training=False,
+                    rng=reuse_rng,
+                    budget_left=1,
+                    mask=masks[i],
+                )
+                if action is not None:
+                    actions[i] = action
+                continue
             if models is not None:
                 action, _, eid = models[i].decide_one(x[i])
-                if action != UNDECIDED and masks[i, action] > 0 and not (
-                    reflect
-                    and reflection.check(i, obs[i], models[i].path_feature_names(eid)) is not None
+                if (
+                    action != UNDECIDED
+                    and masks[i, action] > 0
+                    and not (
+                        reflect
+                        and reflection.check(i, obs[i], models[i].path_feature_names(eid))
+                        is not None
+                    )
                 ):
                     actions[i] = action
                     continue

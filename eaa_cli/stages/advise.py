@@ -49,6 +49,7 @@ from eaa_cli.advising.heuristics import (
     make_heuristic,
 )
 from eaa_cli.advising.reflection import FeatureShift, Reflection
+from eaa_cli.advising.reuse import REUSE_VARIANTS, ReuseMemory, default_reuse_config
 from eaa_cli.advising.student import (
     METHODS,
     Method,
@@ -154,6 +155,9 @@ class AdviseConfig:
     """also evaluate with the original's mixed protocol (free advice, sampled actions, §9.3)"""
     legacy_teacher_epsilon: bool = False
     """the teacher network samples at the student's ε (original, §9.5)"""
+    reuse_variant: Literal["eaa", "zhu"] = "eaa"
+    """memory-based methods (qchange, decay-reuse, reuse-budget): the EAA code's rules and
+    parameters, or Zhu et al.'s own (``advising.reuse``; zhu's Q-change is not available)"""
     seed: int = 0
     """the one seed every random draw derives from"""
     coma: ComaConfig = field(default_factory=ComaConfig)
@@ -188,6 +192,24 @@ class AdviseConfig:
             )
         if self.legacy_eval and self.method == "none":
             raise ConfigError("'legacy_eval' needs a teacher; got method 'none'.")
+        if self.reuse_variant not in REUSE_VARIANTS:
+            raise ConfigError(
+                f"'reuse_variant' must be one of {', '.join(REUSE_VARIANTS)}; "
+                f"got {self.reuse_variant!r}."
+            )
+        if self.reuse_variant == "zhu" and self.method == "qchange":
+            raise ConfigError(
+                "Zhu's Q-change needs a per-step TD update, which COMA and PPO do not make; use "
+                "--reuse-variant eaa (the EAA code's logit rule) with method qchange"
+            )
+        method = METHODS.get(self.method)
+        if (method.reuse_rule or method.random_actions) and (
+            self.legacy_eval or self.teacher_mode != "network"
+        ):
+            raise ConfigError(
+                f"method {self.method!r} takes the teacher network's action and the clean "
+                f"evaluation; drop --legacy-eval / --teacher-mode tree"
+            )
         # the sub-configs validate the rest
         self.heuristic_config()
         self.student_config()
@@ -198,6 +220,11 @@ class AdviseConfig:
         doc = asdict(self)
         doc["alternative_every"] = self.heuristic_config(family).alternative_every
         doc.pop("ppo" if learner == "coma" else "coma")
+        method = METHODS.get(self.method)
+        if method.reuse_rule is None:
+            doc.pop("reuse_variant")  # only memory-based runs have one (older ids unchanged)
+        if method.reuse_rule is not None or method.random_actions:
+            doc["heuristic"] = None  # these ask (or act) by their own rule, not a heuristic
         return doc
 
     def heuristic_config(self, family: str = "4room") -> HeuristicConfig:
@@ -452,7 +479,10 @@ def _run(
     teacher: Teacher | None = None
     if method.uses_teacher:
         heuristic = make_heuristic(
-            config.heuristic, config.heuristic_config(settings.family), n_agents=n_agents
+            # memory-based methods ask by their own coin; the teacher then always advises
+            "early" if method.reuse_rule else config.heuristic,
+            config.heuristic_config(settings.family),
+            n_agents=n_agents,
         )
         teacher = Teacher(
             network=loaded.learner if config.teacher_mode == "network" else None,
@@ -473,6 +503,12 @@ def _run(
         reflection=None if plan.shift is None else Reflection(plan.shift, env),
         reflect_reuse=plan.reflect_reuse,
         distrust_until=plan.distrust_until,
+        reuse=None
+        if method.reuse_rule is None
+        else ReuseMemory(
+            default_reuse_config(settings.family, method.reuse_rule, variant=config.reuse_variant),
+            n_agents=n_agents,
+        ),
     )
     if plan.init_models is not None:
         student.models = list(plan.init_models)
@@ -481,7 +517,9 @@ def _run(
     # single-agent students of envs with a vectorised core play the eval episodes together
     eval_vec = (
         make_vec(env_id, len(eval_seeds), **env_overrides)
-        if spec(env_id).vector_entry_point is not None and hasattr(learner, "policy")
+        if spec(env_id).vector_entry_point is not None
+        and hasattr(learner, "policy")
+        and method.reuse_rule is None
         else None
     )
     eval_points = set(settings.eval_points)
@@ -519,7 +557,7 @@ def _run(
             policy_res = _evaluate(student, eval_env, eval_seeds, deployed=False, vec=eval_vec)
             deployed_res = (
                 _evaluate(student, eval_env, eval_seeds, deployed=True, vec=eval_vec)
-                if method.uses_memory
+                if method.deploys_memory
                 else policy_res  # without an internal model the deployed student is its policy
             )
             writer.write(_eval_event(episode, "deployed", deployed_res), clock=clock)
@@ -549,6 +587,8 @@ def _run(
             )
             if plan.shift is not None:
                 point["n_reject"] = sum(student.n_reject)
+            if student.reuse is not None:
+                point["memory_entries"] = [student.reuse.n_entries(i) for i in range(n_agents)]
             curve.append(point)
             since_eval.clear()
             writer.flush()
@@ -569,7 +609,7 @@ def _run(
                 episode_idx=j,
                 seed=child_seed(config.seed, "train-env", j),
                 rng=make_rng(config.seed, "train-act", j),
-                heuristic=config.heuristic,
+                heuristic=method.name if method.reuse_rule else config.heuristic,
                 log=log,
                 clock=clock,
             )
@@ -668,6 +708,10 @@ def _run(
     metrics = _metrics(curve, settings, student, agents, exhausted_at, budget_left, clock, method)
     if plan.shift is not None:
         metrics["n_reject"] = sum(student.n_reject)
+    if student.reuse is not None:
+        for i, agent in enumerate(agents):
+            metrics[f"memory_entries_{agent}"] = student.reuse.n_entries(i)
+        metrics["n_memory_deleted"] = sum(student.reuse.n_deleted)
     return metrics
 
 

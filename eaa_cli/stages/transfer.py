@@ -4,7 +4,7 @@ Paper §V-C and Figs. 6–7 (spec/usar_original.md §6, DESIGN.md §5.6). The so
 teacher (or the pretrained student) was trained in; the target is ``target_env``, which must have
 the same agents, actions and observation size. Methods (:data:`TRANSFER_METHODS`):
 
-- ``eaa``: EAA advised by the source teacher, in ``teacher_mode`` ``network`` (its network picks
+- ``eaa``: EAA advised by the source teacher, in ``teacher_mode`` ``nn+tree`` (its network picks
   the action, the tree explains; the original's ``1-dt+nn``) or ``tree`` (the tree is the whole
   teacher, I(s) from the student's own logits; ``3-dt``: no network is ever queried). The student
   reflects (:mod:`eaa_cli.advising.reflection`): advice is refused when its explanation tests a
@@ -34,7 +34,7 @@ from __future__ import annotations
 import json
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
@@ -62,7 +62,13 @@ from eaa_cli.stages.teachers import load_teacher
 from eaa_cli.store import ArtifactStore, Manifest
 from eaa_cli.trees.memory import InternalModel
 
-__all__ = ["TransferConfig", "TRANSFER_METHODS", "DEFAULT_TRANSFER_EPISODES", "transfer"]
+__all__ = [
+    "TransferConfig",
+    "TRANSFER_METHODS",
+    "DEFAULT_TRANSFER_EPISODES",
+    "transfer",
+    "transfer_store_config",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -102,8 +108,9 @@ class TransferConfig:
     """eaa, aa, scratch, nn-transfer, nn-pretrain or continue (module docstring)"""
     heuristic: str = "mistake"
     """advising heuristic of eaa / aa: early, alternative, importance or mistake"""
-    teacher_mode: Literal["network", "tree"] = "network"
-    """eaa / aa: network (network + tree, 1-dt+nn) or tree (tree only, 3-dt)"""
+    teacher_mode: Literal["nn+tree", "tree"] = "nn+tree"
+    """eaa / aa: nn+tree (the network advises, the tree explains; 1-dt+nn) or tree (the tree is
+    the whole teacher; 3-dt)"""
     always_accept: bool = False
     """eaa / aa: take every piece of advice (the ablation; no reflection)"""
     reflect: bool = False
@@ -138,6 +145,10 @@ class TransferConfig:
                 f"'method' must be one of {', '.join(TRANSFER_METHODS)}; got {self.method!r}."
             )
         spec(self.target_env)  # UnknownNameError with "did you mean"
+        if self.teacher_mode not in ("nn+tree", "tree"):
+            raise ConfigError(
+                f"'teacher_mode' must be one of nn+tree, tree; got {self.teacher_mode!r}."
+            )
         if not is_int(self.explore_episodes) or self.explore_episodes < 0:
             raise ConfigError(
                 f"'explore_episodes' must be an int >= 0; got {self.explore_episodes!r}."
@@ -167,7 +178,7 @@ class TransferConfig:
             alternative_every=self.alternative_every,
             eval_every=self.eval_every,
             eval_episodes=self.eval_episodes,
-            teacher_mode=self.teacher_mode,
+            teacher_mode="tree" if self.teacher_mode == "tree" else "network",
             seed=self.seed,
             coma=self.coma,
         )
@@ -176,6 +187,37 @@ class TransferConfig:
     def uses_teacher(self) -> bool:
         """True for the methods a source teacher advises (eaa, aa)."""
         return self.method in ("eaa", "aa")
+
+
+def transfer_store_config(
+    config: TransferConfig,
+    source_env: str,
+    source_overrides: Mapping[str, Any],
+    *,
+    source: Any | None = None,
+    target: Any | None = None,
+) -> dict[str, Any]:
+    """The config document a transfer run stores in its manifest (and hashes into its id).
+
+    ``source_env`` and ``source_overrides`` are the env the teacher was trained in (for
+    ``continue``: the env of the source run's teacher). ``source`` and ``target`` are those envs
+    already built (``envs.make``); None builds them. :func:`transfer` and the sweep both call this,
+    so a sweep cell's predicted id is the id the stage builds.
+    """
+    if source is None:
+        source = make(source_env, **source_overrides)
+    if target is None:
+        target = make(config.target_env, **config.target_overrides)
+    shift = FeatureShift.between(source, target, source=source_env, target=config.target_env)
+    settings = config.advise_config().settings(settings_family(config.target_env, target))
+    doc = asdict(config)
+    doc.update(
+        source_env=source_env,
+        source_overrides=dict(source_overrides),
+        feature_shift=shift.to_dict(),
+        settings=asdict(settings),
+    )
+    return doc
 
 
 @single_threaded()
@@ -276,12 +318,8 @@ def transfer(
         if source_run is not None
         else [loaded.manifest.id] + ([loaded_tree.manifest.id] if loaded_tree else [])
     )
-    doc = asdict(config)
-    doc.update(
-        source_env=loaded.env_id,
-        source_overrides=loaded.env_overrides,
-        feature_shift=shift.to_dict(),
-        settings=asdict(settings),
+    doc = transfer_store_config(
+        config, loaded.env_id, loaded.env_overrides, source=source_env, target=target_env
     )
     with store.build(
         kind="run",
