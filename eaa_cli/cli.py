@@ -323,7 +323,7 @@ def _render_manifest_summary(manifest, store, as_json: bool, *, title: str) -> N
     if manifest.names:
         table.add_row("names", ", ".join(sorted(manifest.names)))
     table.add_row("stage", manifest.stage)
-    table.add_row("env", str(manifest.config.get("env", "-")))
+    table.add_row("env", _manifest_env(manifest) or "-")
     for key, value in manifest.metrics.items():
         table.add_row(key, f"{value:.3f}" if isinstance(value, float) else str(value))
     if manifest.wall_time_s is not None:
@@ -703,6 +703,14 @@ def advise_cmd(
     _render_manifest_summary(manifest, store, as_json, title="run")
 
 
+def _manifest_env(manifest) -> str:
+    """The env an artefact acts in: ``env``, or ``source → target`` for a transfer run."""
+    config = manifest.config
+    if "target_env" in config:
+        return f"{config.get('source_env', '?')} → {config['target_env']}"
+    return str(config.get("env", ""))
+
+
 def _run_progress(bar, task):
     """The progress callback of an advised run (``advise``, ``transfer``) for a rich bar."""
 
@@ -1028,7 +1036,7 @@ def artifacts_list(
             m.kind,
             m.stage,
             ", ".join(sorted(m.names)),
-            str(m.config.get("env", "")),
+            _manifest_env(m),
             m.created_utc,
         )
     console.print(table)

@@ -298,6 +298,8 @@ class RunPlan:
     The default plan is the ``advise`` stage itself.
     """
 
+    stage: str = "advise"
+    """stage name recorded in the event log's metadata"""
     env_id: str | None = None
     """env the student trains and is evaluated in; None = the teacher's"""
     env_overrides: dict[str, Any] = field(default_factory=dict)
@@ -525,7 +527,7 @@ def _run(
     eval_points = set(settings.eval_points)
     out = build.dir
     metadata = {
-        "stage": "advise",
+        "stage": plan.stage,
         "id": build.id,
         "seed": str(config.seed),
         "env": env_id,
