@@ -23,8 +23,9 @@ def test_registered_ids_in_order() -> None:
         "usar-4room-rubble3",
         "usar-14room",
         "pacman-classic",
+        "hfo-2v2",
     ]
-    assert [s.family for s in list_envs()] == ["usar"] * 4 + ["pacman"]
+    assert [s.family for s in list_envs()] == ["usar"] * 4 + ["pacman", "hfo"]
     assert all(s.description for s in list_envs())
 
 
@@ -85,13 +86,15 @@ def test_unknown_id_suggests_the_closest() -> None:
         make("usar-4rom")
     assert str(info.value) == (
         "unknown env id 'usar-4rom'. Did you mean 'usar-4room'? "
-        "Valid: usar-4room, usar-4room-norubble, usar-4room-rubble3, usar-14room, pacman-classic"
+        "Valid: usar-4room, usar-4room-norubble, usar-4room-rubble3, usar-14room, pacman-classic, "
+        "hfo-2v2"
     )
     with pytest.raises(UnknownNameError) as info:
         spec("pong")
     assert str(info.value) == (
         "unknown env id 'pong'. "
-        "Valid: usar-4room, usar-4room-norubble, usar-4room-rubble3, usar-14room, pacman-classic"
+        "Valid: usar-4room, usar-4room-norubble, usar-4room-rubble3, usar-14room, pacman-classic, "
+        "hfo-2v2"
     )
 
 

@@ -205,3 +205,15 @@ register(
         family="pacman",
     )
 )
+
+# The paper's HFO 2v2 task (DESIGN.md §6, spec/hfo_simulator.md): the built-in simulator.
+register(
+    EnvSpec(
+        id="hfo-2v2",
+        entry_point="eaa_cli.envs.hfo:HfoEnv",
+        config_entry_point="eaa_cli.envs.hfo:HfoConfig",
+        kwargs={},
+        description="Half Field Offense, 2 learning attackers vs goalie + defender (simulator)",
+        family="hfo",
+    )
+)

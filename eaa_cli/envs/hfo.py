@@ -1,0 +1,856 @@
+"""HFO 2v2: Half Field Offense, 2 learning attackers vs goalie + defender (PettingZoo ParallelEnv).
+
+| | |
+|---|---|
+| Id | `hfo-2v2` |
+| Import | `from eaa_cli.envs import make; env = make("hfo-2v2")` |
+| Backend | `"sim"`: the built-in half-field simulator (`eaa_cli.envs.hfo_sim`) |
+| Parallel API | yes (`HfoEnv`); fast array path `reset_arrays` / `step_arrays` |
+| Agents | `agents = ["offense_7", "offense_11"]` (index 0 = unum 7, 1 = unum 11) |
+| Action space | `Discrete(5)`: 0 SHOOT, 1 DRIBBLE, 2 PASS, 3 MOVE, 4 NOOP |
+| Action mask | `obs[agent]["action_mask"]`: kickable -> {SHOOT, DRIBBLE, PASS}, else {MOVE} |
+| Observation | `obs[agent]["observation"]`, HFO's 24 high-level features, float32 |
+| State | `state()`, both agents' features, (48,) float32 |
+| Step | one rcssserver cycle (100 ms) for both agents |
+| Step limit | 1000 cycles per trial (`episode_limit`, OUT_OF_TIME) |
+
+## Description
+
+The HFO task of "Explainable Action Advising for Multi-Agent Reinforcement Learning" (Guo et al.,
+ICRA 2023): Half Field Offense (Hausknecht et al., 2016) with 2 learning attackers (unums 7 and
+11) against agent2d's goalie (unum 1) and one field defender (unum 2), launched as
+`bin/HFO --offense-agents=2 --defense-npcs=2 --defense-team=base --fullstate` (spec
+`spec/pacman_hfo_original.md` §2, cited S§x). The real game needs the RoboCup server, so this
+env simulates it (`spec/hfo_simulator.md`, cited §x) behind the contract a real-server adapter
+shares (§8.2): the same observation layout and normalisation, action ids, status codes, reset
+distribution, referee tests and their order, time limits, reward and decision epochs.
+
+**What is exact.** The observation (layout, HFO's normalisation, the open-angle algorithm), the
+action ids, the status codes, the reset distribution, the referee (its tests, their order and
+the one-cycle-late out-of-bounds call), the frame and untouched limits, the reward, the decision
+epochs and the post-terminal NOOP steps. The cycle physics is rcssserver's with its default
+constants (§2): kick rate and kick noise, dash and turn with inertia, speed and acceleration caps,
+polar ball/player noise, decay, the update order, ball-player collisions, goalie catch and tackle.
+
+**What is approximated** (§0, §8.1): agent2d's planners become rules with the same inputs,
+outputs and timing: MOVE (Bhv_BasicMove: intercept or formation position; a reach-cycle
+estimate stands in for the intercept table), SHOOT (ShootGenerator: 25 targets x first speeds,
+interception test, score; SmartKick), PASS (Force_Pass: direct and two rotated routes at an
+arrival speed of about 1.5 m/cycle), DRIBBLE (the short-dribble chain action of length 1: 16
+directions x 3 dash counts, opponent reach test, agent2d's field value, else hold the ball), the
+goalie (catch, chase, tackle, basic position) and the defender (hold, tackle, intercept,
+formation). Formations are linear fits to agent2d's Delaunay file (the defender's follows the
+spec's sample points). Not reproduced: stamina effects (stamina is still reported in feature
+23; effort stays 1), heterogeneous types, player-player and goal-post collisions, foul calls,
+the attackers' tackle in MOVE (rare, optional in §4.2), say / hear / view, client timing (a late
+command missing a cycle), and the defender's own chain play (it holds the ball, which the
+referee calls a capture two cycles later). Goal rates and learning
+speed therefore differ from the real server; compare advice methods within one backend only.
+
+**Decision epochs.** As in HFO's SARSA drivers (S§2.5-2.6), an agent decides only when it can
+kick (feature 5 = +1, ball within 1.030 m); otherwise its driver sends MOVE. The array API says
+this with the action mask: a kickable agent's mask allows exactly SHOOT, DRIBBLE and PASS; any
+other agent's mask allows only MOVE, so a learner or teacher sees one legal action and a training
+loop can skip that agent's step (the cycles between decisions are invisible to SARSA; γ = 1 over
+a semi-MDP). An action outside the mask is still executed as HFO would: SHOOT, DRIBBLE or PASS
+without the ball issues no command (feature 22 = -1), MOVE runs Bhv_BasicMove, NOOP does
+nothing. Multi-kick SmartKicks return after their preparatory kick, and the agent must choose the
+same action again at its next kickable cycle, as in real HFO (§4.6).
+
+## Action Space
+
+| action | name | HFO id | meaning |
+|---|---|---|---|
+| 0 | SHOOT | 9 | best shot course on the goal (ShootGenerator + SmartKick) |
+| 1 | DRIBBLE | 11 | short dribble (kick ahead and chase) or hold the ball |
+| 2 | PASS | 10 | pass to the teammate (the unum in feature 15 is the implied parameter) |
+| 3 | MOVE | 8 | without the ball: intercept it or go to the formation position |
+| 4 | NOOP | 13 | no body command |
+
+## Observation Space
+
+HFO's high-level feature set for T = 1 teammate and O = 2 opponents (S§2.4, §3). n(v; lo, hi) =
+2(v - lo)/(hi - lo) - 1, clamped to [-1, 1]; x in [-5.25, 57.75], y in [-37.4, 37.4], distances in
+[0, 85.9] (√(52.5² + 68²)), angles in [-π, π], open angles in [0, π], stamina in [0, 8000].
+Angles are global (atan2 in the offense frame), not body-relative.
+
+| index | feature | value |
+|---|---|---|
+| 0, 1 | self x, self y | n(x), n(y) |
+| 2 | self body angle | θ / π |
+| 3, 4 | ball x, ball y | n(x), n(y) |
+| 5 | able to kick | +1 if the ball is within 1.030 m, else -1 |
+| 6 | goal-centre distance | n(‖(52.5, 0) - p‖; 0, 85.9) |
+| 7 | goal-centre angle | atan2(-y, 52.5 - x) / π |
+| 8 | goal opening angle | n(largest gap between the posts left by the opponents; 0, π) |
+| 9 | closest-opponent distance | n(·; 0, 85.9) |
+| 10 | teammate goal opening angle | as 8, from the teammate |
+| 11 | teammate closest-opponent distance | as 9, from the teammate |
+| 12 | pass opening angle to the teammate | n(·; 0, π) over teammate bearing ± π/4 (≤ 0) |
+| 13, 14, 15 | teammate x, y, unum | n(x), n(y), raw 7 or 11 |
+| 16-21 | opponents (x, y, unum) by distance from self | n(x), n(y), raw 1 (goalie) or 2 |
+| 22 | last action status | +1 if the previous action issued its command, else -1 |
+| 23 | stamina | n(stamina; 0, 8000) |
+
+Open angles use HFO's `calcLargestOpenAngle`: every opponent at distance d and bearing φ splits
+the open intervals overlapping [φ - h, φ + h], h = atan2(0.5425, d); no angle wrapping. The
+pass angle counts only opponents nearer than the teammate. The SARSA learners keep raw indices
+6-13 (S§2.4; index 13 is the teammate's x). Names: `env.feature_names`.
+
+## Rewards
+
+One team reward per cycle, the same for both agents: +1 GOAL, -1 CAPTURED_BY_DEFENSE, -1
+OUT_OF_BOUNDS, 0 otherwise (OUT_OF_TIME included), as the SARSA agents' `getReward` (S§2.3).
+
+## Starting State
+
+HFO's reset (S§2.3): ball x ~ U[0, 10.5], y ~ U[-27.2, 27.2]; the 10 attacker offsets are
+shuffled and attacker k (unum 7 first) takes offset (ox, oy)_k: x = ball x + 10.5·(U + ox),
+y = ball y + 10.5·(U + oy), clipped to x in [-0.1, 52.5], |y| <= 27.2; the goalie at (52.5, 0);
+the defender at x ~ U[42, 52.5], y ~ U[-27.2, 27.2]. Velocities are zero, stamina is full, body
+angles keep their previous values (a seeded reset restarts the "server": bodies 0 for the
+offense, π for the defense). Then, as HFO's `step()` takes 3 NOOP steps after a terminal cycle
+and the server resets one frame after it, `post_terminal_noops - 1` = 2 cycles are simulated
+with both learners on NOOP while the NPCs play: the first observation is 2 cycles into the trial
+and the frame clock is already at 2.
+
+## Episode End
+
+The referee tests, after movement, in this order (§6):
+
+1. *Termination*, GOAL (status 1): the ball crossed x = 52.585 with |y| <= 7.07 at the crossing.
+2. *Termination*, OUT_OF_BOUNDS (3): the **previous** ball position had x < 0, x > 52.5 or
+   |y| > 34 (so the call comes one cycle late).
+3. *Termination*, CAPTURED_BY_DEFENSE (2): the defense's possession counter reached 2 (+1 per
+   cycle with a defender within 1.085 m of the ball; reset by a cycle with only attackers in
+   range), or immediately when the goalie is the player found in range.
+4. OUT_OF_TIME (4): *termination* when the ball has been untouched (nobody within 1.085 m) for
+   more than `untouched_limit` (100) cycles; *truncation* when more than `episode_limit` (1000)
+   cycles have passed since the reset. The SARSA agents do not bootstrap on either (R = 0).
+
+`info["status"]` carries the HfoStatus code (`HfoStatus`), `info["cycle"]` the frame clock.
+
+## Arguments
+
+```python
+make("hfo-2v2", backend="sim", n_offense=2, n_defense=2, episode_limit=1000,
+     untouched_limit=100, post_terminal_noops=3, shoot_fallback="stale",
+     dribble_preprocess_wins=False, noise=True)
+```
+
+| parameter | type | default | description |
+|---|---|---|---|
+| backend | "sim" | "sim" | the built-in simulator (the real-server adapter is separate) |
+| n_offense | int | 2 | learning attackers; only 2 is supported |
+| n_defense | int | 2 | goalie + field defender; only 2 is supported |
+| episode_limit | int | 1000 | frames per trial (`--frames-per-trial`) |
+| untouched_limit | int | 100 | untouched-ball cycles allowed (`--untouched-time`) |
+| post_terminal_noops | int | 3 | NOOP steps HFO takes after a terminal (first one = reset frame) |
+| shoot_fallback | "stale" or "best_ignoring_interception" | "stale" | SHOOT with no safe course |
+| dribble_preprocess_wins | bool | False | agent2d preprocessing replaces the dribble |
+| noise | bool | True | rcssserver's ball/player/kick/turn/tackle noise |
+
+`render_mode="ansi"` makes `render()` return a text picture. `snapshot()` returns the state as an
+`HfoState`; `set_state(state)` installs one (tests, demos); `render_png(env_or_frames, path)` and
+`render_gif(frames, path)` draw the half field with matplotlib.
+
+## Differences from the original code
+
+- A simulator instead of rcssserver + agent2d (above); §8.1 of the spec lists what changes.
+- One process steps both learners in lock step; real HFO runs each agent in its own process.
+- Seeded: one `np.random.Generator` (re-created by `reset(seed=...)`) drives the reset and all
+  noise; the server's seed was the clock.
+- The defender's formation follows the spec's sample points (ball (0,0) -> (15.5, 5.4), ...),
+  which its printed linear fit misses by up to 3.6 m.
+
+## Version History
+
+* v0: initial release (spec/hfo_simulator.md).
+"""
+
+from __future__ import annotations
+
+import logging
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from numpy.typing import NDArray
+from pettingzoo import ParallelEnv
+
+from eaa_cli.envs.hfo_sim import (
+    ACTION_NAMES,
+    DRIBBLE,
+    FEATURE_NAMES,
+    GOAL_HALF_WIDTH,
+    HFO_ACTION_IDS,
+    MOVE,
+    N_ACTIONS,
+    N_FEATURES,
+    NOOP,
+    PASS,
+    PENALTY_AREA_HALF_WIDTH,
+    PENALTY_AREA_X,
+    PITCH_HALF_LENGTH,
+    PITCH_HALF_WIDTH,
+    SHOOT,
+    UNUMS,
+    HfoSim,
+    HfoState,
+    HfoStatus,
+)
+from eaa_cli.errors import ConfigError, is_int, is_real
+
+__all__ = [
+    "AGENTS",
+    "ACTION_NAMES",
+    "FEATURE_NAMES",
+    "HFO_ACTION_IDS",
+    "REWARDS",
+    "SHOOT",
+    "DRIBBLE",
+    "PASS",
+    "MOVE",
+    "NOOP",
+    "HfoConfig",
+    "HfoEnv",
+    "HfoState",
+    "HfoStatus",
+    "render_text",
+    "render_png",
+    "render_gif",
+]
+
+logger = logging.getLogger(__name__)
+
+AGENTS: tuple[str, str] = ("offense_7", "offense_11")
+"""Agent names; index 0 = unum 7 (first to connect, takes the first reset offset), 1 = unum 11."""
+
+REWARDS: dict[int, float] = {
+    int(HfoStatus.IN_GAME): 0.0,
+    int(HfoStatus.GOAL): 1.0,
+    int(HfoStatus.CAPTURED_BY_DEFENSE): -1.0,
+    int(HfoStatus.OUT_OF_BOUNDS): -1.0,
+    int(HfoStatus.OUT_OF_TIME): 0.0,
+}
+"""Team reward by status (S§2.3 `getReward`)."""
+
+_TERMINAL = frozenset(
+    {
+        int(HfoStatus.GOAL),
+        int(HfoStatus.CAPTURED_BY_DEFENSE),
+        int(HfoStatus.OUT_OF_BOUNDS),
+    }
+)
+
+_MASK_KICK = (1, 1, 1, 0, 0)
+_MASK_MOVE = (0, 0, 0, 1, 0)
+
+
+def _joint_masks() -> dict[tuple[bool, bool], NDArray[np.int8]]:
+    out = {}
+    for k0 in (False, True):
+        for k1 in (False, True):
+            arr = np.array(
+                [_MASK_KICK if k0 else _MASK_MOVE, _MASK_KICK if k1 else _MASK_MOVE], np.int8
+            )
+            arr.flags.writeable = False
+            out[(k0, k1)] = arr
+    return out
+
+
+_JOINT_MASKS = _joint_masks()
+
+# observation bounds: raw unums at 15, 18, 21; every other feature in [-1, 1]
+_UNUM_IDX = (15, 18, 21)
+_OBS_LOW = np.full(N_FEATURES, -1.0, np.float32)
+_OBS_HIGH = np.full(N_FEATURES, 1.0, np.float32)
+_OBS_LOW[list(_UNUM_IDX)] = 1.0
+_OBS_HIGH[list(_UNUM_IDX)] = 11.0
+
+
+# ----------------------------------------------------------------------------------------------
+# Config
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True, kw_only=True)
+class HfoConfig:
+    """Settings of the HFO 2v2 env; the defaults are the authors' launch (S§2.2, `hfo-2v2`)."""
+
+    backend: Literal["sim"] = "sim"
+    """which game runs: "sim" = the built-in simulator (`spec/hfo_simulator.md`)"""
+    n_offense: int = 2
+    """learning attackers (`--offense-agents`); the simulator supports exactly 2"""
+    n_defense: int = 2
+    """defense NPCs, goalie + field defender (`--defense-npcs`); exactly 2 supported"""
+    episode_limit: int = 1000
+    """frames per trial (`--frames-per-trial`, HFO default 1000): OUT_OF_TIME (truncation)
+    once more cycles than this have passed since the reset"""
+    untouched_limit: int = 100
+    """untouched-ball limit (`--untouched-time`, default 100): OUT_OF_TIME (termination) once
+    nobody was within 1.085 m of the ball for more cycles than this"""
+    post_terminal_noops: int = 3
+    """NOOP steps HFOEnvironment.step() takes after a terminal cycle (HFO: 3; §6); the first is
+    the server's reset frame, so each trial's first observation comes max(0, n - 1) cycles
+    after the placement; 0 or 1 observe the placement itself"""
+    shoot_fallback: Literal["stale", "best_ignoring_interception"] = "stale"
+    """SHOOT when every course can be intercepted: "stale" re-kicks the agent's last chosen
+    course (the original's empty-container dereference, §4.3), the other kicks the best
+    course ignoring interception"""
+    dribble_preprocess_wins: bool = False
+    """True: agent2d's doPreprocess (strict-check shot, simultaneous kick) replaces the
+    dribble; False (§4.5 reading): the chain action's command survives, DRIBBLE never shoots"""
+    noise: bool = True
+    """rcssserver's noise on ball and player motion, kicks, turns and tackles; False gives a
+    deterministic physics (tests, hand-checked trajectories)"""
+
+    def __post_init__(self) -> None:
+        if self.backend != "sim":
+            raise ConfigError(
+                f"'backend' must be 'sim' (the real-server adapter is a separate env); "
+                f"got {self.backend!r}."
+            )
+        for name in ("n_offense", "n_defense"):
+            value = getattr(self, name)
+            if not (is_int(value) and value == 2):
+                raise ConfigError(f"'{name}' must be 2 (the simulator is 2v2); got {value!r}.")
+        if not (is_int(self.post_terminal_noops) and 0 <= self.post_terminal_noops <= 10):
+            raise ConfigError(
+                "'post_terminal_noops' must be an int in [0, 10]; "
+                f"got {self.post_terminal_noops!r}."
+            )
+        warmup = self.warmup_cycles
+        if not (is_int(self.untouched_limit) and self.untouched_limit >= max(1, warmup)):
+            raise ConfigError(
+                f"'untouched_limit' must be an int >= {max(1, warmup)}; "
+                f"got {self.untouched_limit!r}."
+            )
+        if not (is_int(self.episode_limit) and self.episode_limit >= warmup + 1):
+            raise ConfigError(
+                f"'episode_limit' must be an int >= {warmup + 1}; got {self.episode_limit!r}."
+            )
+        if self.shoot_fallback not in ("stale", "best_ignoring_interception"):
+            raise ConfigError(
+                "'shoot_fallback' must be one of 'stale', 'best_ignoring_interception'; "
+                f"got {self.shoot_fallback!r}."
+            )
+        for name in ("dribble_preprocess_wins", "noise"):
+            value = getattr(self, name)
+            if not isinstance(value, bool):
+                raise ConfigError(f"'{name}' must be a bool; got {value!r}.")
+
+    @property
+    def warmup_cycles(self) -> int:
+        """Cycles simulated between the placement and the first observation of a trial."""
+        return max(0, int(self.post_terminal_noops) - 1) if is_int(self.post_terminal_noops) else 0
+
+
+# ----------------------------------------------------------------------------------------------
+# Env
+# ----------------------------------------------------------------------------------------------
+
+
+class HfoEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):
+    """HFO 2v2 offense as a PettingZoo ``ParallelEnv`` (see the module docstring).
+
+    The PettingZoo methods ``reset`` / ``step`` wrap the array fast path ``reset_arrays`` /
+    ``step_arrays``, which training loops should call directly. One step is one server cycle.
+
+    Examples
+    --------
+    >>> env = HfoEnv(HfoConfig())
+    >>> obs, masks = env.reset_arrays(seed=0)
+    >>> obs.shape, masks.shape, env.state().shape
+    ((2, 24), (2, 5), (48,))
+    """
+
+    metadata = {
+        "render_modes": ["ansi"],
+        "name": "hfo_2v2_v0",
+        "is_parallelizable": True,
+        "render_fps": 10,
+    }
+
+    def __init__(self, config: HfoConfig | None = None, *, render_mode: str | None = None) -> None:
+        config = HfoConfig() if config is None else config
+        if not isinstance(config, HfoConfig):
+            raise ConfigError(f"'config' must be an HfoConfig; got {type(config).__name__}.")
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(f"'render_mode' must be None or 'ansi'; got {render_mode!r}.")
+        self.config = config
+        self.render_mode = render_mode
+        self.possible_agents: list[str] = list(AGENTS)
+        self.agents: list[str] = []
+        self.n_actions: int = N_ACTIONS
+        self.obs_dim: int = N_FEATURES
+        self.state_dim: int = 2 * N_FEATURES
+        self.unums: tuple[int, int] = (UNUMS[0], UNUMS[1])
+
+        # one space object per agent, built once (parallel_api_test checks identity)
+        self._observation_spaces = {
+            agent: spaces.Dict(
+                {
+                    "observation": spaces.Box(_OBS_LOW, _OBS_HIGH, (N_FEATURES,), np.float32),
+                    "action_mask": spaces.Box(0, 1, (N_ACTIONS,), np.int8),
+                }
+            )
+            for agent in AGENTS
+        }
+        self._action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in AGENTS}
+        self.state_space = spaces.Box(
+            np.tile(_OBS_LOW, 2), np.tile(_OBS_HIGH, 2), (self.state_dim,), np.float32
+        )
+
+        self._np_random: np.random.Generator | None = None
+        self.np_random_seed: int | None = None
+        self._sim = HfoSim(
+            episode_limit=config.episode_limit,
+            untouched_limit=config.untouched_limit,
+            shoot_fallback=config.shoot_fallback,
+            dribble_preprocess_wins=config.dribble_preprocess_wins,
+            noise=config.noise,
+            rng=self.np_random,
+        )
+        self._obs = np.zeros((2, N_FEATURES), np.float32)
+        self._needs_reset = True
+        self._has_reset = False
+
+    # ------------------------------------------------------------------------------------------
+    # descriptive attributes
+    # ------------------------------------------------------------------------------------------
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The env's generator (unseeded on first use; re-seeded by ``reset(seed)``)."""
+        if self._np_random is None:
+            self._np_random, self.np_random_seed = seeding.np_random()
+        return self._np_random
+
+    @np_random.setter
+    def np_random(self, value: np.random.Generator) -> None:
+        self._np_random = value
+        self._sim.set_rng(value)
+
+    @property
+    def feature_names(self) -> tuple[str, ...]:
+        """One name per observation index (S§2.4), e.g. "goal opening angle"."""
+        return FEATURE_NAMES
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        """One name per ``state()`` index: "offense_7: self x", ..., "offense_11: stamina"."""
+        return tuple(f"{agent}: {name}" for agent in AGENTS for name in FEATURE_NAMES)
+
+    @property
+    def action_names(self) -> tuple[str, ...]:
+        """Action names by index: SHOOT, DRIBBLE, PASS, MOVE, NOOP."""
+        return ACTION_NAMES
+
+    @property
+    def hfo_action_ids(self) -> tuple[int, ...]:
+        """HFO's action constant for each action index (SHOOT 9, DRIBBLE 11, PASS 10, ...)."""
+        return HFO_ACTION_IDS
+
+    @property
+    def status(self) -> HfoStatus:
+        """Status of the last simulated cycle."""
+        return HfoStatus(self._sim.status)
+
+    @property
+    def cycle(self) -> int:
+        """Cycles since the current trial was placed (the frames-per-trial clock)."""
+        return self._sim.t
+
+    def observation_space(self, agent: str) -> spaces.Dict:
+        """``Dict(observation=Box((24,), float32), action_mask=Box(0, 1, (5,), int8))``."""
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        """``Discrete(5)``."""
+        return self._action_spaces[agent]
+
+    # ------------------------------------------------------------------------------------------
+    # fast array path (the one core; the PettingZoo methods wrap it)
+    # ------------------------------------------------------------------------------------------
+
+    def reset_arrays(self, seed: int | None = None) -> tuple[NDArray[np.float32], NDArray[np.int8]]:
+        """Start a trial; re-seed ``np_random`` (and restart the "server") when ``seed`` is given.
+
+        Returns
+        -------
+        obs : (2, 24) float32 features, row 0 = offense_7, row 1 = offense_11 (a fresh array)
+        masks : (2, 5) int8 action masks (a fresh array)
+        """
+        sim = self._sim
+        if seed is not None:
+            self.np_random, self.np_random_seed = seeding.np_random(seed)
+            sim.fresh_server()
+        while True:
+            sim.place()
+            sim.last_ok = [False, False]
+            for _ in range(self.config.warmup_cycles):  # HFO's post-terminal NOOP steps
+                if sim.cycle(NOOP, NOOP) != HfoStatus.IN_GAME:
+                    break  # e.g. a ball placed at x = 0 pushed out by a collision
+            else:
+                return self._start_episode()
+            logger.debug("trial ended during the reset NOOPs (%s); placing again", sim.status)
+
+    def set_state(self, state: HfoState) -> tuple[NDArray[np.float32], NDArray[np.int8]]:
+        """Continue from ``state`` instead of a random placement (tests, demos).
+
+        Nothing is drawn from ``np_random`` and no NOOP cycles are run; the referee counters,
+        the clock and the last-action statuses come from ``state``.
+
+        Returns
+        -------
+        obs, masks : as ``reset_arrays``
+
+        Raises
+        ------
+        ConfigError
+            a field has the wrong number of entries or a non-finite value.
+        """
+        if not isinstance(state, HfoState):
+            raise ConfigError(f"'state' must be an HfoState; got {type(state).__name__}.")
+        pairs = {"ball": 1, "ball_vel": 1, "players": 4, "player_vels": 4}
+        for name, count in pairs.items():
+            value = getattr(state, name)
+            rows = [value] if count == 1 else list(value)
+            if len(rows) != count or not all(
+                len(row) == 2 and all(is_real(v) for v in row) for row in rows
+            ):
+                what = "an (x, y) pair" if count == 1 else f"{count} finite (x, y) pairs"
+                raise ConfigError(f"'{name}' must be {what}; got {value!r}.")
+        for name in ("bodies", "stamina"):
+            value = getattr(state, name)
+            if len(value) != 4 or not all(is_real(v) for v in value):
+                raise ConfigError(f"'{name}' must hold 4 finite numbers; got {value!r}.")
+        for name in ("cycle", "untouched", "take_time"):
+            value = getattr(state, name)
+            if not (is_int(value) and value >= 0):
+                raise ConfigError(f"'{name}' must be an int >= 0; got {value!r}.")
+        if len(state.tackle_frozen) != 4 or not all(
+            is_int(v) and v >= 0 for v in state.tackle_frozen
+        ):
+            raise ConfigError(
+                f"'tackle_frozen' must hold 4 ints >= 0; got {state.tackle_frozen!r}."
+            )
+        if len(state.last_action_ok) != 2:
+            raise ConfigError(f"'last_action_ok' must hold 2 bools; got {state.last_action_ok!r}.")
+        self._sim.install(state)
+        return self._start_episode()
+
+    def snapshot(self) -> HfoState:
+        """The current simulator state (positions, velocities, bodies, counters) as a frame."""
+        assert self._has_reset, "Call reset_arrays/reset before snapshot()."
+        return self._sim.snapshot()
+
+    def _start_episode(self) -> tuple[NDArray[np.float32], NDArray[np.int8]]:
+        self._needs_reset = False
+        self._has_reset = True
+        self.agents = list(self.possible_agents)
+        return self._observe()
+
+    def _observe(self) -> tuple[NDArray[np.float32], NDArray[np.int8]]:
+        sim = self._sim
+        obs = np.array(sim.features(), np.float32).reshape(2, N_FEATURES)
+        self._obs = obs
+        masks = _JOINT_MASKS[(sim.kickable(0), sim.kickable(1))].copy()
+        return obs.copy(), masks
+
+    def step_arrays(
+        self, actions: Sequence[int] | NDArray[np.integer]
+    ) -> tuple[NDArray[np.float32], NDArray[np.int8], float, bool, bool, dict[str, int]]:
+        """Simulate one cycle with the joint action ``(offense_7 action, offense_11 action)``.
+
+        Returns
+        -------
+        obs : (2, 24) float32 features after the cycle (a fresh array)
+        masks : (2, 5) int8 masks for the next cycle (a fresh array)
+        reward : team reward, +1 GOAL, -1 CAPTURED_BY_DEFENSE or OUT_OF_BOUNDS, else 0
+        terminated : GOAL, CAPTURED_BY_DEFENSE, OUT_OF_BOUNDS, or OUT_OF_TIME by the untouched
+            limit
+        truncated : OUT_OF_TIME by the frame limit
+        info : ``{"status": HfoStatus value, "cycle": frames since the reset}``
+        """
+        assert not self._needs_reset, (
+            "Call reset_arrays/reset before step_arrays (the episode ended)."
+        )
+        a0 = int(actions[0])
+        a1 = int(actions[1])
+        assert 0 <= a0 < N_ACTIONS, f"offense_7 action {a0!r} invalid (0..{N_ACTIONS - 1})"
+        assert 0 <= a1 < N_ACTIONS, f"offense_11 action {a1!r} invalid (0..{N_ACTIONS - 1})"
+        sim = self._sim
+        status = sim.cycle(a0, a1)
+        terminated = status in _TERMINAL
+        truncated = False
+        if status == HfoStatus.OUT_OF_TIME:
+            truncated = sim.t > self.config.episode_limit
+            terminated = not truncated
+        if terminated or truncated:
+            self._needs_reset = True
+            self.agents = []
+        obs, masks = self._observe()
+        return (
+            obs,
+            masks,
+            REWARDS[status],
+            terminated,
+            truncated,
+            {"status": status, "cycle": sim.t},
+        )
+
+    def state(self) -> NDArray[np.float32]:
+        """The global state, (48,) float32: offense_7's features, then offense_11's."""
+        assert self._has_reset, "Call reset_arrays/reset before state()."
+        return self._obs.reshape(-1).copy()
+
+    # ------------------------------------------------------------------------------------------
+    # PettingZoo API (thin wrappers over the fast path)
+    # ------------------------------------------------------------------------------------------
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, dict[str, NDArray[Any]]], dict[str, dict[str, int]]]:
+        """Start a trial; returns per-agent ``{"observation", "action_mask"}`` dicts, infos."""
+        obs, masks = self.reset_arrays(seed)
+        return self._obs_dicts(obs, masks), self._infos(int(HfoStatus.IN_GAME))
+
+    def step(
+        self, actions: dict[str, int]
+    ) -> tuple[
+        dict[str, dict[str, NDArray[Any]]],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, int]],
+    ]:
+        """Step both agents one cycle; returns obs, rewards, terminations, truncations, infos."""
+        assert self.agents, "Call reset before step (the episode ended)."
+        agents = self.agents
+        missing = [a for a in agents if a not in actions]
+        assert not missing, f"[{self._sim.t}] no action for {missing}"
+        obs, masks, reward, terminated, truncated, info = self.step_arrays(
+            (actions[AGENTS[0]], actions[AGENTS[1]])
+        )
+        rewards = dict.fromkeys(agents, reward)
+        terminations = dict.fromkeys(agents, terminated)
+        truncations = dict.fromkeys(agents, truncated)
+        return (
+            self._obs_dicts(obs, masks),
+            rewards,
+            terminations,
+            truncations,
+            self._infos(info["status"]),
+        )
+
+    def _obs_dicts(
+        self, obs: NDArray[np.float32], masks: NDArray[np.int8]
+    ) -> dict[str, dict[str, NDArray[Any]]]:
+        return {
+            agent: {"observation": obs[i], "action_mask": masks[i]}
+            for i, agent in enumerate(AGENTS)
+        }
+
+    def _infos(self, status: int) -> dict[str, dict[str, int]]:
+        t = self._sim.t
+        return {
+            agent: {"status": status, "cycle": t, "unum": UNUMS[i]}
+            for i, agent in enumerate(AGENTS)
+        }
+
+    def render(self) -> str | None:
+        """With ``render_mode="ansi"``: a text picture of the half field (1 m x 2 m per cell)."""
+        if self.render_mode is None:
+            warnings.warn(
+                "render() called without a render mode; create the env with render_mode='ansi'.",
+                stacklevel=2,
+            )
+            return None
+        if not self._has_reset:
+            return "(not reset)"
+        return render_text(self._sim.snapshot(), self.config.episode_limit)
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+# ----------------------------------------------------------------------------------------------
+# Pictures
+# ----------------------------------------------------------------------------------------------
+
+_MARKS = ("A", "B", "G", "D")  # offense 7, offense 11, goalie, defender
+
+
+def render_text(state: HfoState, episode_limit: int = 1000) -> str:
+    """A text picture of ``state``: the HFO area x in [0, 52.5] (1 m per column), |y| <= 34
+    (2 m per row), the goal mouth as ``#`` on the right edge, players A (7), B (11), G (goalie),
+    D (defender) and the ball ``o`` (``*`` where several share a cell)."""
+    n_cols, n_rows = 53, 35
+    grid = [[" "] * n_cols for _ in range(n_rows)]
+
+    def cell(x: float, y: float) -> tuple[int, int] | None:
+        c = int(round(x))
+        r = int(round((y + PITCH_HALF_WIDTH) / 2.0))
+        if 0 <= c < n_cols and 0 <= r < n_rows:
+            return r, c
+        return None
+
+    marks = [(p, m) for p, m in zip(state.players, _MARKS, strict=True)] + [(state.ball, "o")]
+    for (x, y), mark in marks:
+        rc = cell(x, y)
+        if rc is not None:
+            r, c = rc
+            grid[r][c] = mark if grid[r][c] == " " else "*"
+    lines = [
+        f"cycle={state.cycle}/{episode_limit}  status={HfoStatus(state.status).name}  "
+        f"untouched={state.untouched}  take_time={state.take_time}"
+    ]
+    lines.append("+" + "-" * n_cols + "+")
+    for r, row in enumerate(grid):
+        y = -PITCH_HALF_WIDTH + 2.0 * r
+        edge = "#" if abs(y) <= GOAL_HALF_WIDTH else "|"
+        lines.append("|" + "".join(row) + edge)
+    lines.append("+" + "-" * n_cols + "+")
+    lines.append("A offense 7, B offense 11, G goalie, D defender, o ball, # goal mouth (x = 52.5)")
+    return "\n".join(lines)
+
+
+def _frames_of(env_or_frames: HfoEnv | HfoState | Sequence[HfoState]) -> list[HfoState]:
+    if isinstance(env_or_frames, HfoEnv):
+        return [env_or_frames.snapshot()]
+    if isinstance(env_or_frames, HfoState):
+        return [env_or_frames]
+    frames = list(env_or_frames)
+    if not frames or not all(isinstance(f, HfoState) for f in frames):
+        raise ConfigError("'frames' must be a non-empty sequence of HfoState (env.snapshot()).")
+    return frames
+
+
+def _draw_field(ax: Any) -> None:
+    from matplotlib.patches import Rectangle
+
+    ax.set_facecolor("#3a7d44")
+    ax.add_patch(
+        Rectangle(
+            (0, -PITCH_HALF_WIDTH),
+            PITCH_HALF_LENGTH,
+            2 * PITCH_HALF_WIDTH,
+            fill=False,
+            edgecolor="white",
+            linewidth=1.5,
+        )
+    )
+    ax.add_patch(
+        Rectangle(
+            (PENALTY_AREA_X, -PENALTY_AREA_HALF_WIDTH),
+            PITCH_HALF_LENGTH - PENALTY_AREA_X,
+            2 * PENALTY_AREA_HALF_WIDTH,
+            fill=False,
+            edgecolor="white",
+            linewidth=1.0,
+        )
+    )
+    ax.add_patch(
+        Rectangle(
+            (PITCH_HALF_LENGTH, -GOAL_HALF_WIDTH),
+            2.44,
+            2 * GOAL_HALF_WIDTH,
+            facecolor="#dddddd",
+            edgecolor="white",
+        )
+    )
+    ax.set_xlim(-3, PITCH_HALF_LENGTH + 5)
+    ax.set_ylim(PITCH_HALF_WIDTH + 2, -PITCH_HALF_WIDTH - 2)  # rcssserver's y axis points down
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+
+
+_STYLE = (
+    ("tab:blue", "o", "7"),
+    ("tab:blue", "o", "11"),
+    ("gold", "s", "G"),
+    ("tab:red", "o", "2"),
+)
+
+
+def _draw_frame(ax: Any, frames: list[HfoState], upto: int) -> None:
+    state = frames[upto]
+    trail = frames[: upto + 1]
+    for k, (color, marker, label) in enumerate(_STYLE):
+        xs = [f.players[k][0] for f in trail]
+        ys = [f.players[k][1] for f in trail]
+        ax.plot(xs, ys, color=color, alpha=0.4, linewidth=1)
+        x, y = state.players[k]
+        ax.plot([x], [y], marker=marker, color=color, markersize=9, markeredgecolor="black")
+        ax.annotate(
+            label, (x, y), textcoords="offset points", xytext=(6, -6), color="white", fontsize=8
+        )
+    ax.plot(
+        [f.ball[0] for f in trail],
+        [f.ball[1] for f in trail],
+        color="white",
+        alpha=0.6,
+        linewidth=1,
+    )
+    ax.plot(
+        [state.ball[0]], [state.ball[1]], "o", color="white", markersize=5, markeredgecolor="black"
+    )
+    ax.set_title(f"cycle {state.cycle}  {HfoStatus(state.status).name}", fontsize=9)
+
+
+def render_png(env_or_frames: HfoEnv | HfoState | Sequence[HfoState], path: str | Path) -> Path:
+    """Draw the half field, goal, players (offense blue, goalie gold, defender red) and ball.
+
+    Given an env, its current state; given frames (``env.snapshot()`` per step), the last one
+    with every object's trail. Needs matplotlib (imported here). Returns the written path.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    frames = _frames_of(env_or_frames)
+    fig, ax = plt.subplots(figsize=(6, 7))
+    try:
+        _draw_field(ax)
+        _draw_frame(ax, frames, len(frames) - 1)
+        out = Path(path)
+        fig.savefig(out, dpi=100, bbox_inches="tight")
+    finally:
+        plt.close(fig)
+    return out
+
+
+def render_gif(frames: Sequence[HfoState], path: str | Path, *, fps: int = 10) -> Path:
+    """An animated GIF of ``frames`` (``env.snapshot()`` per step), one frame per cycle."""
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    seq = _frames_of(frames)
+    if not (is_int(fps) and fps >= 1):
+        raise ConfigError(f"'fps' must be an int >= 1; got {fps!r}.")
+    fig, ax = plt.subplots(figsize=(6, 7))
+
+    def draw(k: int) -> None:
+        ax.clear()
+        _draw_field(ax)
+        _draw_frame(ax, seq, k)
+
+    try:
+        anim = FuncAnimation(fig, draw, frames=len(seq), interval=1000 / fps)
+        out = Path(path)
+        anim.save(out, writer=PillowWriter(fps=fps))
+    finally:
+        plt.close(fig)
+    return out
