@@ -205,13 +205,24 @@ def envs_render(
     steps: Annotated[
         int, typer.Option("--steps", min=0, help="Random steps to show after the reset.")
     ] = 0,
+    picture: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", help="Draw a picture instead (.png: last state with trails; .gif: animated)."
+        ),
+    ] = None,
 ) -> None:
     """Draw an episode's start as text, then STEPS seeded random steps.
 
-    Examples: eaa envs render pacman-classic --seed 3 ; eaa envs render usar-4room --steps 5
+    Examples: eaa envs render pacman-classic --seed 3 ; eaa envs render usar-4room --steps 5 ;
+    eaa envs render hfo-2v2 --seed 1 --steps 60 --out hfo.gif
     """
-    from eaa_cli.envs.render import render_frames
+    from eaa_cli.envs.render import render_frames, render_picture
 
+    if picture is not None:
+        written = render_picture(env, picture, seed=seed, steps=steps)
+        console.print(f"wrote {written}")
+        return
     for t, frame in enumerate(render_frames(env, seed=seed, steps=steps)):
         if steps:
             console.print(f"[bold]step {t}[/bold]")

@@ -1,14 +1,16 @@
 """Sweeps: expand a figure's pipeline file into cells and build them in dependency order.
 
 A pipeline file (``pipelines/figN.toml``; the format is documented in ``pipelines/README.md``)
-declares a figure's panels. Each panel draws series of advised runs on one env, and the runs come
-from teacher and tree cells that several figures share (declared once, in ``shared.toml``). Any
-value may depend on the scale (``{ paper = 16000, quick = 3000 }``); the scales are declared in
-``scales.toml``.
+declares a figure's panels. Each panel draws series of advised (``advise``) or transfer
+(``transfer``) runs, and the runs come from teacher and tree cells that several figures share
+(declared once, in ``shared.toml``); a ``transfer`` run of method ``continue`` reads a source
+``advise`` run, which is a cell of its own. Any value may depend on the scale
+(``{ paper = 16000, quick = 3000 }``); the scales are declared in ``scales.toml``.
 
 - :func:`load_pipeline` reads and validates a file (one-line errors naming file, key and fix);
-- :func:`plan` expands pipelines at one scale into cells (teachers → trees → runs), computes every
-  cell's artefact id up front (the same function of config and input ids the store uses), and
+- :func:`plan` expands pipelines at one scale into cells (teachers → trees → advised runs →
+  transfer runs), computes every cell's artefact id up front (the same function of config and
+  input ids the store uses; for transfer runs the stage's own ``transfer_store_config``), and
   marks each cell finished, to do, missing (its env, method or stage does not exist yet: "needs
   #9") or invalid (a bad value; the cells that depend on it are blocked);
 - :func:`estimate` prices the cells still to build from the measured wall time of comparable
@@ -97,7 +99,7 @@ _NOT_FIGURES = {SCALES_FILE, "shared.toml"}
 PAPER_FIGURES: dict[str, str] = {
     "fig4": "EAA vs AA with four heuristics on Pac-Man, HFO, USAR 4-room and 14-room",
     "fig5": "EAA-Median vs memory-based advice reuse and Learn to Teach",
-    "fig6": "transfer 4-room no rubble -> rubble: EAA vs Scratch, NN Tns., NN Pre.",
+    "fig6": "transfer 4-room no rubble -> rubble: EAA vs Scratch, NN Tns., NN Pre.; Always Accept",
     "fig7": "no teacher in the target: EAA with and without reflection",
 }
 """The paper's figures (DESIGN.md §8) and what they show; each has ``pipelines/<id>.toml``."""
@@ -141,12 +143,23 @@ def _advise_cls() -> type:
     return AdviseConfig
 
 
+def _transfer_cls() -> type:
+    from eaa_cli.stages.transfer import TransferConfig
+
+    return TransferConfig
+
+
 STAGES: Registry[StageSpec] = Registry("stage")
-"""The stages a cell can run. A stage that is not here yet (transfer, #6) makes its cells
-"missing" when they say what they need (``needs = "#6 ..."``)."""
+"""The stages a cell can run. A stage that is not here makes its cells "missing" when they say
+what they need (``needs = "#N ..."``), else invalid."""
 STAGES.register("train-teacher", StageSpec("train-teacher", "teacher", _train_teacher_cls, ()))
 STAGES.register("distill", StageSpec("distill", "tree", _distill_cls, ("teacher",)))
 STAGES.register("advise", StageSpec("advise", "run", _advise_cls, ("teacher", "tree?")))
+# method continue reads one source run (an EAA advise run) instead of a teacher and a tree
+STAGES.register("transfer", StageSpec("transfer", "run", _transfer_cls, ("teacher", "tree?")))
+_TREELESS_TRANSFER = ("scratch", "nn-transfer", "nn-pretrain")
+"""Transfer methods that read no tree: their cells take only the teacher (as ``eaa transfer``
+without ``--tree``), whatever tree the panel's students name."""
 
 # Measured on the 2-core reference machine with one other CPU-heavy job (load average ≈ 2), from
 # the wall times in its store: work units per second (units: see _work_units). Used only when the
@@ -167,6 +180,9 @@ RATES: dict[tuple[str, str], float] = {
     ("advise", "usar-4room-rubble3"): 195.0,
     ("advise", "usar-14room"): 60.0,  # 16,000 episodes + 201 × 20 × 2 evals in ~7 min
     ("advise", "pacman-classic"): 30.0,  # 100 episodes + 3 × 20 evals in 5.3 s
+    ("transfer", "usar-4room-rubble3"): 195.0,  # as advise on the 4-room layout
+    ("transfer", "usar-4room"): 195.0,
+    ("transfer", "usar-4room-norubble"): 195.0,
 }
 _DEFAULT_RATE = 50.0
 
@@ -270,16 +286,19 @@ _FIGURE_KEYS = {
     "curve": str,
     "smooth": int,
     "split_at_exhaustion": bool,
+    "mark_exhaustion": bool,
     "band": bool,
     "x_label": str,
     "y_label": str,
 }
 _TEACHER_KEYS = {"needs"}
 _TREE_KEYS = {"teacher", "needs"}
-_STUDENT_KEYS = {"teacher", "tree", "seeds", "needs", "stage"}
+_SOURCE_KEYS = {"source", "source_episodes"}
+"""transfer, method continue: the source EAA run's advise settings, and its episodes"""
+_STUDENT_KEYS = {"teacher", "tree", "seeds", "needs", "stage"} | _SOURCE_KEYS
 _PANEL_KEYS = {"title", "students", "per_heuristic", "series", "needs"}
 _SERIES_KEYS = {"label", "method", "heuristic", "heuristics", "aggregate", "needs", "stage"}
-_SERIES_KEYS |= {"teacher", "tree", "seeds"}
+_SERIES_KEYS |= {"teacher", "tree", "seeds"} | _SOURCE_KEYS
 _CURVES = ("deployed", "policy")
 _AGGREGATES = ("median",)
 
@@ -396,6 +415,33 @@ def _check_ref(value: Any, where: str, declared: Mapping[str, Any], table: str) 
         )
 
 
+def _check_source(table: Mapping[str, Any], where: str, stage: str) -> None:
+    """``source`` / ``source_episodes`` belong to transfer cells; ``source`` holds advise keys."""
+    given = [k for k in ("source", "source_episodes") if k in table]
+    if not given:
+        return
+    if stage != "transfer":
+        raise ConfigError(
+            f"{where} has {given[0]!r}, which only stage 'transfer' (method 'continue') reads; "
+            f'remove it or set stage = "transfer"'
+        )
+    source = table.get("source", {})
+    if not isinstance(source, dict):
+        raise ConfigError(
+            f"{where} source must be a table of advise settings, e.g. "
+            'source = { heuristic = "early" }'
+        )
+    for key in ("method", "seed"):
+        if key in source:
+            raise ConfigError(
+                f"{where} source.{key} is fixed (the source run is EAA with the cell's seed); "
+                "remove it"
+            )
+    if "episodes" in source and "source_episodes" in table:
+        raise ConfigError(f"{where} gives the source episodes twice; keep source_episodes")
+    _check_keys(source, f"{where} source", set(), "advise")
+
+
 def load_pipeline(path: str | os.PathLike) -> Pipeline:
     """Read and validate a pipeline file (and the files its ``include`` list names).
 
@@ -472,6 +518,7 @@ def load_pipeline(path: str | os.PathLike) -> Pipeline:
             _check_ref(decl["tree"], f"{where} tree", trees, "trees")
         if "seeds" in decl:
             _check_seeds(decl["seeds"], f"{where} seeds", scales)
+        _check_source(decl, where, stage)
         _check_scale_keys(decl, where, scales)
 
     # --- the figure and its panels
@@ -530,6 +577,7 @@ def load_pipeline(path: str | os.PathLike) -> Pipeline:
                 _check_ref(s["tree"], f"{swhere} tree", trees, "trees")
             if "seeds" in s:
                 _check_seeds(s["seeds"], f"{swhere} seeds", scales)
+            _check_source(s, swhere, stage)
             if "aggregate" in s and s["aggregate"] not in _AGGREGATES:
                 raise ConfigError(
                     f"{swhere} aggregate must be one of {', '.join(_AGGREGATES)}; "
@@ -767,6 +815,15 @@ class _Expander:
         base, _ = _split(preset, _STUDENT_KEYS)
         own, _ = _split(s, _SERIES_KEYS)
         method = s.get("method")
+        run_method = method if method is not None else base.get("method")
+        continues = stage == "transfer" and run_method == "continue"
+        source = {
+            **preset.get("source", {}),
+            **s.get("source", {}),
+        }
+        source_episodes = s.get("source_episodes", preset.get("source_episodes"))
+        if source_episodes is not None:
+            source["episodes"] = source_episodes
         heuristics = list(s["heuristics"]) if "heuristics" in s else None
         if heuristics is None:
             h = s.get("heuristic", heuristic)
@@ -777,9 +834,10 @@ class _Expander:
         deps: list[str] = []
         if teacher is not None:
             deps.append(self.teacher(pipe, teacher, figure))
-        if tree is not None:
+        if tree is not None and not (stage == "transfer" and run_method in _TREELESS_TRANSFER):
             deps.append(self.tree(pipe, tree, figure))
         tag = canonical_json(own) if own else ""
+        who = preset_name or teacher or ""
         for h in heuristics:
             keys = []
             for seed in seeds:
@@ -788,28 +846,44 @@ class _Expander:
                     config["method"] = method
                 if h is not None:
                     config["heuristic"] = h
-                key = _cell_key(stage, config, deps)
+                cell_deps = deps
+                if continues:  # the heuristic is the source run's; the student has no teacher
+                    source_key = self.source_run(
+                        pipe,
+                        who,
+                        source,
+                        config.pop("heuristic", None),
+                        seed,
+                        deps,
+                        figure,
+                        merged_needs,
+                    )
+                    cell_deps = [source_key]
+                key = _cell_key(stage, config, cell_deps)
                 name = " ".join(
                     p
                     for p in (
                         "run" if stage == "advise" else stage,
-                        preset_name or teacher or "",
+                        who,
                         "-".join(x for x in (method, h) if x),
                         f"s{seed}",
                     )
                     if p
                 )
                 suffix = f"-{hashlib.sha256(tag.encode()).hexdigest()[:6]}" if tag else ""
-                alias_parts = [self.scale, "run", preset_name or teacher or "", method, h]
+                alias_parts = [self.scale, "run", who, method, h]
                 alias = "-".join(p for p in alias_parts if p) + f"-s{seed}{suffix}"
-                if tag:
+                if tag and stage == "transfer":  # labels repeat across panels (modes)
+                    shown = ", ".join(f"{k}={_show(v)}" for k, v in own.items() if k != "heuristic")
+                    name += f" ({label}; {shown})" if shown else f" ({label})"
+                elif tag:
                     name += f" ({label})"
                 cell = Cell(
                     key=key,
                     name=name,
                     stage=stage,
                     config=config,
-                    deps=tuple(deps),
+                    deps=tuple(cell_deps),
                     needs=merged_needs,
                     alias=alias if stage in STAGES else None,
                 )
@@ -822,6 +896,50 @@ class _Expander:
             cells=cells,
             needs=merged_needs,
         )
+
+    def source_run(
+        self,
+        pipe: Pipeline,
+        who: str,
+        source: Mapping[str, Any],
+        heuristic: str | None,
+        seed: int,
+        deps: Sequence[str],
+        figure: str,
+        needs: str | None,
+    ) -> str:
+        """The source EAA ``advise`` cell a ``continue`` transfer cell reads (same seed)."""
+        if len(deps) < 2:
+            raise ConfigError(
+                f"{pipe.path}: students {who!r} continue an EAA run, which needs a teacher and a "
+                'tree; add tree = "..." (a [trees] name)'
+            )
+        config = {**source, "method": "eaa", "seed": seed}
+        if heuristic is not None:
+            if config.get("heuristic", heuristic) != heuristic:
+                raise ConfigError(
+                    f"{pipe.path}: students {who!r} give the source run two heuristics "
+                    f"({config['heuristic']!r} in source, {heuristic!r}); keep one"
+                )
+            config["heuristic"] = heuristic
+        h = config.get("heuristic")
+        key = _cell_key("advise", config, deps)
+        parts = ("run", who, "source", f"eaa-{h}" if h else "eaa", f"s{seed}")
+        cell = Cell(
+            key=key,
+            name=" ".join(p for p in parts if p),
+            stage="advise",
+            config=config,
+            deps=tuple(deps),
+            needs=needs,
+            alias="-".join(p for p in (self.scale, "run", who, "source", "eaa", h) if p)
+            + f"-s{seed}",
+        )
+        return self.add(cell, figure)
+
+
+def _show(value: Any) -> str:
+    return canonical_json(value) if isinstance(value, (bool, dict, list)) else str(value)
 
 
 def _default_label(method: str | None, heuristic: str | None) -> str:
@@ -904,17 +1022,18 @@ def _env(env_id: str, overrides_json: str) -> Any:
     return make(env_id, **json.loads(overrides_json))
 
 
-def _stage_doc(stage: str, config: Any, upstream: Sequence[Any]) -> dict[str, Any]:
+def _stage_doc(stage: str, config: Any, upstream: Sequence[Any], teacher: Any) -> dict[str, Any]:
     """The config document ``stage`` stores (and hashes) for ``config`` with these inputs.
 
-    ``upstream`` holds the input cells' configs (a tree's and a run's first input is the
-    teacher). This mirrors each stage's ``store.build(config=...)``; a test checks that the ids
-    agree with the stages' own.
+    ``upstream`` holds the input cells' configs; ``teacher`` is the config of the teacher cell
+    the inputs lead back to (a transfer's source env; None for a teacher). This mirrors each
+    stage's ``store.build(config=...)``; a test checks that the ids agree with the stages' own.
     """
     if stage == "train-teacher":
         _env(config.env, canonical_json(config.env_overrides))  # refuses bad overrides now
         return config.to_dict()
-    teacher = upstream[0]
+    if teacher is None:
+        raise ConfigError(f'a {stage} cell needs a teacher; add teacher = "..."')
     env = _env(teacher.env, canonical_json(teacher.env_overrides))
     if stage == "distill":
         recurrent = teacher.learner == "coma"
@@ -933,6 +1052,22 @@ def _stage_doc(stage: str, config: Any, upstream: Sequence[Any]) -> dict[str, An
             "env": teacher.env,
             "settings": dataclasses.asdict(config.settings(family)),
         }
+    if stage == "transfer":
+        from eaa_cli.advising.reflection import check_compatible
+        from eaa_cli.stages.transfer import transfer_store_config
+
+        has_tree = len(upstream) > 1
+        if config.method == "continue":
+            assert len(upstream) == 1, "a continue cell reads its source run only"
+        elif config.method == "eaa" and not has_tree:
+            raise ConfigError("method 'eaa' needs the teacher's tree; add tree = \"...\"")
+        elif config.teacher_mode == "tree" and not has_tree:
+            raise ConfigError("teacher_mode 'tree' needs a tree; add tree = \"...\"")
+        target = _env(config.target_env, canonical_json(config.target_overrides))
+        check_compatible(env, target, source=teacher.env, target=config.target_env)
+        return transfer_store_config(
+            config, teacher.env, teacher.env_overrides, source=env, target=target
+        )
     raise AssertionError(f"no config document for stage {stage!r}")
 
 
@@ -943,10 +1078,27 @@ def _unavailable(cell: Cell) -> str | None:
 
     if cell.stage not in STAGES:
         return STAGES.unknown_message(cell.stage)
-    if cell.stage == "train-teacher" and cell.config.get("env") not in ENVS:
-        return ENVS.unknown_message(str(cell.config.get("env")))
+    if cell.stage == "train-teacher":
+        env_id = cell.config.get("env")
+        if env_id not in ENVS:
+            return ENVS.unknown_message(str(env_id))
+        from eaa_cli.stages.teachers import DEFAULT_LEARNERS
+
+        family = ENVS.get(str(env_id)).family
+        if not cell.config.get("learner") and family not in DEFAULT_LEARNERS:
+            return f"env {env_id!r} has no learner yet (family {family!r})"
     if cell.stage == "advise" and "method" in cell.config and cell.config["method"] not in METHODS:
         return METHODS.unknown_message(str(cell.config["method"]))
+    if cell.stage == "transfer":
+        from eaa_cli.stages.transfer import TRANSFER_METHODS
+
+        method = str(cell.config.get("method", "eaa"))
+        if method not in TRANSFER_METHODS:
+            close = difflib.get_close_matches(method, TRANSFER_METHODS, n=1)
+            hint = f" Did you mean {close[0]!r}?" if close else ""
+            return f"unknown transfer method {method!r}.{hint} Valid: {', '.join(TRANSFER_METHODS)}"
+        if cell.config.get("target_env") not in ENVS:
+            return ENVS.unknown_message(str(cell.config.get("target_env")))
     return None
 
 
@@ -961,7 +1113,7 @@ def plan(
     status: ``finished`` (in the store), ``todo``, ``missing`` (its env, method or stage does not
     exist yet and the pipeline says what it needs; so are the cells that read it), ``invalid`` (a
     value its stage refuses; the message is the stage's) or ``blocked`` (it reads an invalid cell).
-    Cells are ordered teachers, trees, runs, each in declaration order.
+    Cells are ordered teachers, trees, advised runs, transfer runs, each in declaration order.
 
     Raises
     ------
@@ -971,10 +1123,11 @@ def plan(
     loaded = [p if isinstance(p, Pipeline) else load_pipeline(p) for p in pipelines]
     expander = _Expander(scale)
     figures = [_expand(p, scale, expander) for p in loaded]
-    rank = {"train-teacher": 0, "distill": 1}
-    order = sorted(expander.cells.values(), key=lambda c: rank.get(c.stage, 2))
+    rank = {"train-teacher": 0, "distill": 1, "advise": 2}  # transfer reads advise runs
+    order = sorted(expander.cells.values(), key=lambda c: rank.get(c.stage, 3))
     planned: dict[str, PlannedCell] = {}
     configs: dict[str, Any] = {}
+    teacher_of: dict[str, Any] = {}  # cell key -> the config of the teacher its inputs lead to
     for cell in order:  # dependencies come first (teachers, trees, then runs)
         pc = PlannedCell(cell=cell, status="todo", figures=expander.figures_of[cell.key])
         planned[cell.key] = pc
@@ -995,13 +1148,15 @@ def plan(
             pc.status, pc.reason = "missing", gone[0].reason
             continue
         spec = STAGES.get(cell.stage)
+        teacher = teacher_of.get(cell.deps[0]) if cell.deps else None
         try:
             config = _make_config(spec.config_cls(), cell.config, cell.stage)
-            doc = _stage_doc(cell.stage, config, [configs[d] for d in cell.deps])
+            doc = _stage_doc(cell.stage, config, [configs[d] for d in cell.deps], teacher)
         except EaaError as exc:
             pc.status, pc.reason = "invalid", f"{cell.name}: {exc}"
             continue
         configs[cell.key] = config
+        teacher_of[cell.key] = config if cell.stage == "train-teacher" else teacher
         pc.doc = _json_plain(doc)
         pc.id = artifact_id(cell.stage, pc.doc, [planned[d].id for d in cell.deps], __version__)
         pc.status = "finished" if store.exists(pc.id) else "todo"
@@ -1023,7 +1178,8 @@ def _work_units(stage: str, doc: Mapping[str, Any]) -> float:
 
     train-teacher (COMA): training + evaluation episodes; (PPO): env steps of training;
     distill: episodes played (VIPER rollouts, teacher, held-out and evaluation episodes);
-    advise: training episodes + evaluation episodes (two modes when the student has a memory).
+    advise and transfer: training episodes + evaluation episodes (two modes when the student has
+    a memory; a transfer of method nn-transfer trains no episode).
     """
     if stage == "train-teacher":
         if doc.get("learner") == "ppo":
@@ -1035,16 +1191,18 @@ def _work_units(stage: str, doc: Mapping[str, Any]) -> float:
         played = v.get("n_iterations", 15) * v.get("n_rollouts", 100)
         played += v.get("n_teacher_episodes", 100) + v.get("n_heldout_episodes", 100)
         return float(played + 2 * doc.get("eval_episodes", 300))
-    if stage == "advise":
+    if stage in ("advise", "transfer"):
         s = doc["settings"]
         n_points = s["episodes"] // max(1, s["eval_every"]) + 1
-        modes = 2 if doc.get("method") == "eaa" else 1
-        return float(s["episodes"] + n_points * doc["eval_episodes"] * modes)
+        modes = 2 if doc.get("method") in ("eaa", "continue") else 1
+        trained = 0 if doc.get("method") == "nn-transfer" else s["episodes"]
+        return float(trained + n_points * doc["eval_episodes"] * modes)
     return 0.0
 
 
 def _rate_key(stage: str, doc: Mapping[str, Any]) -> tuple[str, str, str]:
-    return (stage, str(doc.get("env")), str(doc.get("method", doc.get("learner", ""))))
+    env = doc.get("env", doc.get("target_env"))
+    return (stage, str(env), str(doc.get("method", doc.get("learner", ""))))
 
 
 def _measured_rates(store: ArtifactStore) -> dict[tuple[str, str, str], float]:
@@ -1227,6 +1385,16 @@ def run_cell(task: CellTask) -> CellOutcome:
 
             tree = task.inputs[1] if len(task.inputs) > 1 else None
             manifest = advise(config, task.inputs[0], tree, store, command=command)
+        elif task.stage == "transfer":
+            from eaa_cli.stages.transfer import transfer
+
+            if config.method == "continue":
+                manifest = transfer(config, store, from_run=task.inputs[0], command=command)
+            else:
+                tree = task.inputs[1] if len(task.inputs) > 1 else None
+                manifest = transfer(
+                    config, store, teacher=task.inputs[0], tree=tree, command=command
+                )
         else:
             raise AssertionError(f"stage {task.stage!r} is registered but has no runner")
     except EaaError as exc:
@@ -1472,7 +1640,9 @@ def run_plan(
     def skip_dependents(key: str, why: str) -> None:
         nonlocal n_skipped
         for other in list(waiting.values()):
-            if key in other.cell.deps:
+            # a cell that reads two failed cells (a run reads the teacher and its tree) is
+            # skipped once, by whichever reaches it first
+            if key in other.cell.deps and other.cell.key in waiting:
                 del waiting[other.cell.key]
                 outcomes[other.cell.key] = CellOutcome(
                     other.cell.key, other.cell.name, "skipped", error=why

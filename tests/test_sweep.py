@@ -234,6 +234,26 @@ def test_cells_that_read_a_failed_cell_are_skipped(tmp_path, monkeypatch) -> Non
     assert [m.kind for m in store.list()] == ["teacher"]
 
 
+def test_a_failed_teacher_skips_its_tree_and_every_run_once(tmp_path, monkeypatch) -> None:
+    path = write(tmp_path / "pipes")
+    store = ArtifactStore(tmp_path / "store")
+
+    def fail_the_teacher(task):
+        assert task.stage == "train-teacher", f"{task.name} ran after its teacher failed"
+        return sweep.CellOutcome(task.key, task.name, "failed", error="killed")
+
+    monkeypatch.setattr(sweep, "run_cell", fail_the_teacher)
+    report = run_plan(plan([path], "quick", store), store, jobs=1)
+    # the runs read both the teacher and the tree: each is skipped once
+    assert {o.name: o.status for o in report.outcomes.values()} == {
+        "teacher t": "failed",
+        "tree t": "skipped",
+        "run s eaa-early s0": "skipped",
+        "run s aa-early s1": "skipped",
+    }
+    assert report.count("skipped") == 3
+
+
 def test_dry_run_prices_the_cells_from_the_store(built, tmp_path) -> None:
     path, store, _ = built
     # an empty store: nothing is built, the estimate comes from the rate table
@@ -297,6 +317,12 @@ def test_dry_run_prices_the_cells_from_the_store(built, tmp_path) -> None:
             'title = "later"\ncolour = "red"',
             "tiny.toml: [[panels]] #2 has unknown key 'colour'.",
         ),
+        (
+            "seeds = 2",
+            "seeds = 2\nsource_episodes = 100",
+            "tiny.toml: [students.s] has 'source_episodes', which only stage 'transfer' (method "
+            "'continue') reads; remove it or set stage = \"transfer\"",
+        ),
     ],
 )
 def test_bad_pipeline_files_give_one_line(tmp_path, old, new, message) -> None:
@@ -336,23 +362,34 @@ def test_the_paper_pipelines_declare_every_figure(tmp_path) -> None:
     fig4 = paper.figures[0]
     assert len(fig4.panels) == 16  # 4 envs x 4 heuristics
     assert [s.label for s in fig4.panels[0].series] == ["EAA-E", "AA-E"]
-    by_kind: dict[str, int] = {}
-    for pc in paper.cells.values():
-        if pc.status == "todo":
-            by_kind[pc.cell.kind] = by_kind.get(pc.cell.kind, 0) + 1
-    # teachers: pacman, 4-room, 14-room, 4-room no rubble; runs: Pac-Man 8 x 3 seeds,
-    # USAR 8 x 5 seeds twice; fig5's EAA-Median reuses fig4's EAA runs
-    assert by_kind == {"teacher": 4, "tree": 4, "run": 24 + 40 + 40}
-    reasons = {pc.reason for pc in paper.by_status("missing")}
-    assert reasons == {
-        "needs #8 (the HFO 2v2 environment)",
-        "needs #9 (memory-based reuse baselines)",
-        "needs #9 (Learn to Teach)",
-        "needs #6 (the transfer stage)",
+
+    def todo(the_plan: sweep.Plan) -> dict[str, int]:
+        out: dict[str, int] = {}
+        for pc in the_plan.by_status("todo"):
+            if "hfo" not in pc.cell.name:  # HFO 2v2 (#8) is counted once it exists
+                out[pc.cell.stage] = out.get(pc.cell.stage, 0) + 1
+        return out
+
+    # teachers: pacman, 4-room, 14-room, 4-room no rubble. advise: fig4 Pac-Man 8 x 3 seeds and
+    # USAR 8 x 5 seeds twice; fig5 the three reuse baselines on Pac-Man (3 seeds) and 14-room
+    # (5), its EAA-Median reusing fig4's EAA runs; fig7 the 5 source EAA runs. transfer: fig6's
+    # 13 distinct series (panel (c) shares EAA-M with (a) and (b)) and fig7's 2, x 5 seeds
+    assert todo(paper) == {
+        "train-teacher": 4,
+        "distill": 4,
+        "advise": 24 + 40 + 40 + 3 * 3 + 3 * 5 + 5,
+        "transfer": 13 * 5 + 2 * 5,
     }
+    reasons = {pc.reason for pc in paper.by_status("missing")}
+    assert reasons - {"needs #8 (the HFO 2v2 environment)"} == {"needs #9 (Learn to Teach)"}
     quick = plan(paths, "quick", store)
-    n_quick_runs = sum(1 for pc in quick.by_status("todo") if pc.cell.kind == "run")
-    assert n_quick_runs == 3 * 8 * 2  # every env, 2 seeds
+    # every env 2 seeds (fig4, fig5); the transfer figures 3 seeds
+    assert todo(quick) == {
+        "train-teacher": 4,
+        "distill": 4,
+        "advise": 3 * 8 * 2 + 2 * 3 * 2 + 3,
+        "transfer": 13 * 3 + 2 * 3,
+    }
 
 
 def test_ray_executor_without_ray_is_a_one_line_error(built, tmp_path, monkeypatch) -> None:

@@ -9,7 +9,8 @@ were drawn (one row per point: panel, series, array, index, episode, value).
 
 The paper's conventions (spec/usar_original.md §8): the mean over seeds with a ±1σ band (σ over
 seeds, ddof 0), both smoothed with the original's window helper (:func:`smooth`) split at the
-mean budget-exhaustion point, which is marked by a dash-dotted vertical line; EAA-Median is the
+mean budget-exhaustion point, which is marked by a dash-dotted vertical line (unless the
+pipeline sets ``mark_exhaustion = false``, as Figs. 6 and 7 do); EAA-Median is the
 pointwise median over heuristics of their seed means (its band: ±1σ over those means, not split);
 training episodes on x. Each panel is one subplot; a panel that cannot be drawn yet is an empty
 axis saying what it needs.
@@ -63,6 +64,7 @@ _DEFAULTS = {
     "curve": "deployed",
     "smooth": 10,
     "split_at_exhaustion": True,
+    "mark_exhaustion": True,
     "band": True,
     "x_label": "Episode(s)",
     "y_label": None,
@@ -327,7 +329,7 @@ def _series(
         mean=m,
         lower=None if sd is None else m - sd,
         upper=None if sd is None else m + sd,
-        exhaustion_episode=exhaustion,
+        exhaustion_episode=exhaustion if settings["mark_exhaustion"] else None,
         run_ids=tuple(run_ids),
         n_runs=len(run_ids),
         n_expected=n_expected,

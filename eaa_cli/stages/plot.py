@@ -1,8 +1,9 @@
 """Stage ``plot``: learning-curve figures of stored runs.
 
-Reads: ``run`` artefacts (their ``curves.json``). Writes: a PNG (and, next to it, the plotted
-numbers as CSV) at a path the caller chooses. The paper's figures (issue #7) will build on
-:func:`plot_curves`; it only draws what the runs already hold, so a figure never recomputes a run.
+Reads: ``run`` artefacts of ``advise`` and ``transfer`` (their ``curves.json``). Writes: a PNG
+(and, next to it, the plotted numbers as CSV) at a path the caller chooses. It only draws what the
+runs already hold, so a plot never recomputes a run; the paper's figures, averaged over seeds, are
+:mod:`eaa_cli.stages.figures`.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import csv
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from eaa_cli.errors import ConfigError
 from eaa_cli.store import ArtifactStore
@@ -37,8 +39,7 @@ def load_run_curve(store: ArtifactStore, ref: str) -> RunCurve:
     manifest = store.resolve(ref, kind="run")
     data = json.loads(store.file(manifest, "curves.json").read_text())
     points = data["points"]
-    config = manifest.config
-    label = f"{config['method'].upper()}-{config['heuristic']} (seed {config['seed']})"
+    label = _label(manifest.stage, manifest.config)
     return RunCurve(
         run_id=manifest.id,
         label=label,
@@ -47,6 +48,21 @@ def load_run_curve(store: ArtifactStore, ref: str) -> RunCurve:
         policy=[p["policy_return"] for p in points],
         budget_exhaustion_episode=data["budget_exhaustion_episode"],
     )
+
+
+def _label(stage: str, config: dict[str, Any]) -> str:
+    """A legend label: method and heuristic, and for a transfer what it transfers to."""
+    method, seed = config["method"], config["seed"]
+    if stage != "transfer":
+        return f"{method.upper()}-{config['heuristic']} (seed {seed})"
+    if method in ("eaa", "aa"):
+        what = f"{method.upper()}-{config['heuristic']}, {config['teacher_mode']}"
+        what += ", always accept" if config.get("always_accept") else ""
+    elif method == "continue":
+        what = "continue, " + ("reflection" if config.get("reflect") else "no reflection")
+    else:
+        what = method
+    return f"{what} -> {config['target_env']} (seed {seed})"
 
 
 def plot_curves(

@@ -304,6 +304,7 @@ def transfer(
     if config.method in ("nn-transfer", "nn-pretrain"):
         plan_kw["init_policy"] = loaded.learner.policy_state_dict()
     plan = RunPlan(
+        stage="transfer",
         env_id=config.target_env,
         env_overrides=dict(config.target_overrides),
         shift=shift if reflects else None,
