@@ -1,8 +1,8 @@
 """Learners: the RL algorithms a teacher or a student is trained with, behind one small protocol.
 
-COMA (Foerster et al. 2018) is the USAR learner; PPO (Pacman) and SARSA (HFO) join the registry
-later. Stages look a learner up by name in :data:`LEARNERS` and talk to it only through
-:class:`Learner`.
+COMA (Foerster et al. 2018) is the USAR learner, PPO (Schulman et al. 2017) the Pacman one and
+SARSA(0) with CMAC tile coding (LARG's SarsaAgent) the HFO one. Stages look a learner up by name
+in :data:`LEARNERS` and talk to it only through :class:`Learner`.
 """
 
 from __future__ import annotations
@@ -14,6 +14,7 @@ from numpy.typing import NDArray
 
 from eaa_cli.learners.coma import ComaLearner
 from eaa_cli.learners.ppo import PPOLearner
+from eaa_cli.learners.sarsa import SarsaLearner
 from eaa_cli.registry import Registry
 
 __all__ = ["Learner", "LEARNERS"]
@@ -59,3 +60,4 @@ class Learner(Protocol):
 LEARNERS: Registry[type] = Registry("learner")
 LEARNERS.register("coma", ComaLearner)
 LEARNERS.register("ppo", PPOLearner)
+LEARNERS.register("sarsa", SarsaLearner)

@@ -1,13 +1,13 @@
 """Teacher artefacts: how a trained (or imported) teacher is written to and read from the store.
 
-A ``teacher`` artefact holds ``policy.pt`` (torch state dicts of the learner's networks),
-``teacher.json`` (learner name and hyperparameters, env id and config, dimensions, feature and
-action names) and, when trained here, the learning curve and the event log. Every payload is
-hash-checked by the store before it is loaded.
+A ``teacher`` artefact holds ``policy.pt`` (torch state dicts of the learner's networks, or
+SARSA's weight tables), ``teacher.json`` (learner name and hyperparameters, env id and config,
+dimensions, feature and action names) and, when trained here, the learning curve and the event
+log. Every payload is hash-checked by the store before it is loaded.
 
 Which learner an env is trained with by default is decided here, by env family
-(:data:`DEFAULT_LEARNERS`: USAR → COMA, Pacman → PPO); a learner's hyperparameters are one config
-dataclass (:data:`LEARNER_CONFIGS`), and the config's type picks the learner in
+(:data:`DEFAULT_LEARNERS`: USAR → COMA, Pacman → PPO, HFO → SARSA); a learner's hyperparameters
+are one config dataclass (:data:`LEARNER_CONFIGS`), and the config's type picks the learner in
 :func:`make_learner`.
 """
 
@@ -24,6 +24,7 @@ from eaa_cli.envs import make, spec
 from eaa_cli.errors import ConfigError
 from eaa_cli.learners.coma import ComaConfig, ComaLearner
 from eaa_cli.learners.ppo import PPOConfig, PPOLearner
+from eaa_cli.learners.sarsa import SarsaConfig, SarsaLearner
 from eaa_cli.store import ArtifactStore, Manifest
 
 __all__ = [
@@ -41,10 +42,10 @@ __all__ = [
 POLICY_FILE = "policy.pt"
 INFO_FILE = "teacher.json"
 
-DEFAULT_LEARNERS: dict[str, str] = {"usar": "coma", "pacman": "ppo"}
+DEFAULT_LEARNERS: dict[str, str] = {"usar": "coma", "pacman": "ppo", "hfo": "sarsa"}
 """The learner each env family is trained with (DESIGN.md §7)."""
 
-LEARNER_CONFIGS: dict[str, type] = {"coma": ComaConfig, "ppo": PPOConfig}
+LEARNER_CONFIGS: dict[str, type] = {"coma": ComaConfig, "ppo": PPOConfig, "sarsa": SarsaConfig}
 """Learner name → its hyperparameter dataclass."""
 
 
@@ -60,7 +61,7 @@ def default_learner(env_id: str) -> str:
 
 
 def learner_name(config: Any) -> str:
-    """``"coma"`` or ``"ppo"`` for a learner config instance."""
+    """``"coma"``, ``"ppo"`` or ``"sarsa"`` for a learner config instance."""
     for name, cls in LEARNER_CONFIGS.items():
         if isinstance(config, cls):
             return name
@@ -72,7 +73,7 @@ class LoadedTeacher:
     """A teacher read back from the store: its learner (weights loaded), env id and manifest."""
 
     learner: Any
-    """a :class:`ComaLearner` or :class:`PPOLearner`"""
+    """a :class:`ComaLearner`, :class:`PPOLearner` or :class:`SarsaLearner`"""
     env_id: str
     env_overrides: dict[str, Any]
     manifest: Manifest
@@ -82,10 +83,16 @@ class LoadedTeacher:
         return make(self.env_id, **self.env_overrides)
 
 
-def make_learner(env, config: ComaConfig | PPOConfig, seed: int) -> ComaLearner | PPOLearner:
-    """A fresh learner sized for ``env``; the config's type picks COMA or PPO."""
+def make_learner(
+    env, config: ComaConfig | PPOConfig | SarsaConfig, seed: int
+) -> ComaLearner | PPOLearner | SarsaLearner:
+    """A fresh learner sized for ``env``; the config's type picks COMA, PPO or SARSA."""
     if isinstance(config, PPOConfig):
         return PPOLearner(env.obs_dim, env.n_actions, config, seed=seed)
+    if isinstance(config, SarsaConfig):
+        return SarsaLearner(
+            env.obs_dim, env.n_actions, config, n_agents=len(env.possible_agents), seed=seed
+        )
     return ComaLearner(
         config,
         obs_dim=env.obs_dim,
@@ -96,7 +103,7 @@ def make_learner(env, config: ComaConfig | PPOConfig, seed: int) -> ComaLearner 
     )
 
 
-def learner_info(learner: ComaLearner | PPOLearner, env) -> dict[str, Any]:
+def learner_info(learner: ComaLearner | PPOLearner | SarsaLearner, env) -> dict[str, Any]:
     """The description of a learner and its env that rebuilds it (see :func:`learner_from_info`)."""
     name = learner_name(learner.config)
     info: dict[str, Any] = {
@@ -115,7 +122,7 @@ def learner_info(learner: ComaLearner | PPOLearner, env) -> dict[str, Any]:
 
 def write_teacher_files(
     out_dir: Path,
-    learner: ComaLearner | PPOLearner,
+    learner: ComaLearner | PPOLearner | SarsaLearner,
     *,
     env,
     env_id: str,
@@ -127,11 +134,21 @@ def write_teacher_files(
     (out_dir / INFO_FILE).write_text(json.dumps(info, indent=1, sort_keys=True))
 
 
-def learner_from_info(info: dict[str, Any], policy: dict[str, Any]) -> ComaLearner | PPOLearner:
+def learner_from_info(
+    info: dict[str, Any], policy: dict[str, Any]
+) -> ComaLearner | PPOLearner | SarsaLearner:
     """A learner rebuilt from a ``teacher.json``-style description and its ``policy.pt``."""
     name = info.get("learner", "coma")
     if name == "ppo":
         learner = PPOLearner(info["obs_dim"], info["n_actions"], PPOConfig(**info["ppo"]), seed=0)
+    elif name == "sarsa":
+        learner = SarsaLearner(
+            info["obs_dim"],
+            info["n_actions"],
+            SarsaConfig(**info["sarsa"]),
+            n_agents=len(info["agents"]),
+            seed=0,
+        )
     else:
         learner = ComaLearner(
             ComaConfig(**info["coma"]),

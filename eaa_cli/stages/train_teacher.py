@@ -1,7 +1,8 @@
 """Stage ``train-teacher``: train a teacher from scratch and store it as a ``teacher`` artefact.
 
 The learner is the env's (USAR: COMA, one update per episode, ``episodes`` long; Pacman: PPO on
-``n_envs`` games stepped at once, one update per 5,000 steps, ``iterations`` long; see
+``n_envs`` games stepped at once, one update per 5,000 steps, ``iterations`` long; HFO: SARSA(0),
+updated at every decision epoch of both agents, ``episodes`` long; see
 ``stages.teachers.DEFAULT_LEARNERS``).
 
 Reads: nothing but its config. Writes (kind ``teacher``): ``policy.pt``, ``teacher.json``,
@@ -9,11 +10,11 @@ Reads: nothing but its config. Writes (kind ``teacher``): ``policy.pt``, ``teach
 carry the iteration and env steps) and ``events.mcap`` (``/episode`` per training episode,
 ``/eval`` per evaluation).
 
-Training is resumable: every ``checkpoint_every`` episodes (COMA) or iterations (PPO) the learner
-state, the env state where episodes run across updates, and the history so far are saved in the
-store's scratch directory for this artefact id; ``resume=True`` continues from there. Every random
-draw derives from (seed, episode or iteration index), so a resumed run ends with exactly the same
-artefact as an uninterrupted one.
+Training is resumable: every ``checkpoint_every`` episodes (COMA, SARSA) or iterations (PPO) the
+learner state, the env state where episodes run across updates, and the history so far are saved
+in the store's scratch directory for this artefact id; ``resume=True`` continues from there.
+Every random draw derives from (seed, episode or iteration index), so a resumed run ends with
+exactly the same artefact as an uninterrupted one.
 """
 
 from __future__ import annotations
@@ -35,9 +36,10 @@ import torch
 from eaa_cli.envs import make, make_vec, spec
 from eaa_cli.errors import ConfigError, check_int
 from eaa_cli.events import Episode, Eval, EventWriter
-from eaa_cli.learners import LEARNERS, ppo
+from eaa_cli.learners import LEARNERS, ppo, sarsa
 from eaa_cli.learners.coma import ComaConfig, ComaLearner, run_episode
 from eaa_cli.learners.ppo import PPOConfig, PPOLearner
+from eaa_cli.learners.sarsa import SarsaConfig, SarsaLearner
 from eaa_cli.seeding import child_seed, make_rng, single_threaded
 from eaa_cli.stages.teachers import default_learner, make_learner, write_teacher_files
 from eaa_cli.store import ArtifactStore, Build, Manifest
@@ -58,21 +60,24 @@ class TrainTeacherConfig:
     env_overrides: dict[str, Any] = field(default_factory=dict)
     """env config fields to override, e.g. {"n_rubble": 2}"""
     learner: str | None = None
-    """learner name (coma, ppo); None = the env's (USAR: COMA, Pacman: PPO)"""
+    """learner name (coma, ppo, sarsa); None = the env's (USAR: COMA, Pacman: PPO, HFO: SARSA)"""
     episodes: int = 16000
-    """COMA: training episodes (paper: 16,000 for the USAR teachers)"""
+    """COMA and SARSA: training episodes (paper: 16,000 for the USAR teachers)"""
     iterations: int = 150
     """PPO: training iterations of ``ppo.train_batch_size`` steps (paper: 150 × 5,000)"""
     seed: int = 0
     """the one seed every random draw derives from"""
     eval_every: int | None = None
-    """episodes (COMA) or iterations (PPO) between clean greedy evaluations; None = 200 / 1"""
+    """episodes (COMA, SARSA) or iterations (PPO) between clean greedy evaluations; None = 200
+    (COMA, SARSA) or 1 (PPO)"""
     eval_episodes: int = 50
     """episodes per evaluation (original: 50)"""
     coma: ComaConfig = field(default_factory=ComaConfig)
     """COMA hyperparameters (the original code's values)"""
     ppo: PPOConfig = field(default_factory=PPOConfig)
     """PPO hyperparameters (the original code's values; 50 games × 100 steps per batch)"""
+    sarsa: SarsaConfig = field(default_factory=SarsaConfig)
+    """SARSA / CMAC settings (the original HFO agents' values)"""
 
     def __post_init__(self) -> None:
         spec(self.env)  # unknown env id -> UnknownNameError with "did you mean"
@@ -88,25 +93,27 @@ class TrainTeacherConfig:
 
     @property
     def length(self) -> int:
-        """Training length in the learner's unit: episodes (COMA) or iterations (PPO)."""
+        """Training length in the learner's unit: episodes (COMA, SARSA) or iterations (PPO)."""
         return self.iterations if self.learner == "ppo" else self.episodes
 
     @property
     def eval_points(self) -> list[int]:
-        """Episode (COMA) or iteration (PPO) counts at which the policy is evaluated (0, every
-        k, and the end)."""
+        """Episode (COMA, SARSA) or iteration (PPO) counts at which the policy is evaluated (0,
+        every k, and the end)."""
         assert self.eval_every is not None
         points = list(range(0, self.length, self.eval_every))
         return points + [self.length]
 
     def to_dict(self) -> dict[str, Any]:
         """The config as stored in the manifest: only the chosen learner's length and
-        hyperparameters."""
+        hyperparameters (so adding a learner leaves the other learners' artefact ids alone)."""
         doc = asdict(self)
-        if self.learner == "ppo":
-            doc.pop("episodes"), doc.pop("coma")
-        else:
-            doc.pop("iterations"), doc.pop("ppo")
+        keep = {"ppo": ("iterations", "ppo"), "sarsa": ("episodes", "sarsa")}.get(
+            self.learner, ("episodes", "coma")
+        )
+        for key in ("episodes", "iterations", "coma", "ppo", "sarsa"):
+            if key not in keep:
+                doc.pop(key)
         return doc
 
 
@@ -115,31 +122,69 @@ class TrainProgress:
     """What the training loop reports after each episode (the CLI's progress bar reads it)."""
 
     episode: int
-    """episodes (COMA) or iterations (PPO) done"""
+    """episodes (COMA, SARSA) or iterations (PPO) done"""
     n_episodes: int
     """the training length in the same unit"""
     epsilon: float | None
-    """COMA's exploration rate (None for PPO)"""
+    """COMA's or SARSA's exploration rate (None for PPO)"""
     recent_return: float
     eval_return: float | None
 
 
+@dataclass(frozen=True)
+class _Played:
+    """One episode played by an episodic learner (COMA, SARSA)."""
+
+    episode_return: float
+    length: int
+    epsilon: float
+    terminated: bool
+    stats: dict[str, float]
+
+
+def _play_coma(
+    env: Any, learner: ComaLearner, *, seed: int, rng: np.random.Generator | None, explore: bool
+) -> _Played:
+    """COMA: anneal ε, play, then one update on the episode (training); greedy play (eval)."""
+    if explore:
+        learner.begin_training_episode()
+    epsilon = learner.epsilon
+    batch, ep_return = run_episode(env, learner, seed=seed, rng=rng, explore=explore)
+    stats = learner.update(batch) if explore else {}
+    return _Played(
+        float(ep_return), int(batch.n_steps), float(epsilon), bool(batch.terminated), stats
+    )
+
+
+def _play_sarsa(
+    env: Any, learner: SarsaLearner, *, seed: int, rng: np.random.Generator | None, explore: bool
+) -> _Played:
+    """SARSA: ε-greedy play with the updates at the decision epochs and at the end."""
+    r = sarsa.run_episode(env, learner, seed=seed, rng=rng, explore=explore)
+    stats = {**{k: float(v) for k, v in r.stats.items()}, "status": float(r.status)}
+    return _Played(r.episode_return, r.length, learner.epsilon, r.terminated, stats)
+
+
+_PLAYERS: dict[str, Callable[..., _Played]] = {"coma": _play_coma, "sarsa": _play_sarsa}
+"""The episodic learners and how one of their episodes is played."""
+
+
 def _evaluate_at(
-    env: Any, learner: ComaLearner, config: TrainTeacherConfig, episode: int
+    env: Any, learner: Any, config: TrainTeacherConfig, episode: int, play: Callable[..., _Played]
 ) -> dict[str, Any]:
     """A clean greedy evaluation (no exploration, no update) after ``episode`` training episodes."""
-    returns, lengths = [], []
-    for k in range(config.eval_episodes):
-        batch, ep_return = run_episode(
+    results = [
+        play(
             env, learner, seed=child_seed(config.seed, "eval", episode, k), rng=None, explore=False
         )
-        returns.append(float(ep_return))
-        lengths.append(batch.n_steps)
+        for k in range(config.eval_episodes)
+    ]
+    returns = [float(r.episode_return) for r in results]
     return {
         "episode": episode,
         "mean_return": float(np.mean(returns)),
         "std_return": float(np.std(returns)),
-        "mean_length": float(np.mean(lengths)),
+        "mean_length": float(np.mean([r.length for r in results])),
         "returns": returns,
     }
 
@@ -227,11 +272,16 @@ def _train(
     checkpoint_every: int,
     progress: Callable[[TrainProgress], None] | None,
 ) -> None:
-    """The loop: one episode and one update at a time, evaluations, checkpoints, payloads."""
+    """The episodic loop (COMA, SARSA): one training episode at a time (COMA updates once after
+    it, SARSA inside it), evaluations, checkpoints, payloads."""
+    play = _PLAYERS[config.learner]
     env = make(config.env, **config.env_overrides)
     eval_env = make(config.env, **config.env_overrides)
-    learner = make_learner(env, config.coma, child_seed(config.seed, "learner"))
-    assert isinstance(learner, ComaLearner)
+    learner = make_learner(
+        env,
+        config.sarsa if config.learner == "sarsa" else config.coma,
+        child_seed(config.seed, "learner"),
+    )
     checkpoint = build.scratch / CHECKPOINT_FILE
 
     # --- history so far: one record per training episode and per evaluation, in log order
@@ -242,7 +292,7 @@ def _train(
     recent = deque((r["return"] for r in history if r["type"] == "episode"), maxlen=100)
 
     def add_eval(episode: int) -> None:
-        result = _evaluate_at(eval_env, learner, config, episode)
+        result = _evaluate_at(eval_env, learner, config, episode, play)
         result.update(type="eval", clock=clock)
         history.append(result)
         evals.append(result)
@@ -252,33 +302,29 @@ def _train(
         add_eval(0)
     # Ctrl-C leaves the last periodic checkpoint in place (a state saved mid-update would be torn).
     while episode < config.episodes:
-        # --- one training episode, then one COMA update
-        learner.begin_training_episode()
-        epsilon = learner.epsilon
-        batch, ep_return = run_episode(
+        # --- one training episode (and its learning)
+        played = play(
             env,
             learner,
             seed=child_seed(config.seed, "train-env", episode),
             rng=make_rng(config.seed, "train-act", episode),
             explore=True,
         )
-        stats = learner.update(batch)
-        length = int(batch.actions.shape[0])
-        clock += length
+        clock += played.length
         history.append(
             {
                 "type": "episode",
                 "episode": episode,  # 0-based index, as in every /episode event
-                "return": float(ep_return),
-                "length": length,
-                "epsilon": float(epsilon),
-                "terminated": bool(batch.terminated),
-                "stats": {k: float(v) for k, v in sorted(stats.items())},
+                "return": float(played.episode_return),
+                "length": played.length,
+                "epsilon": float(played.epsilon),
+                "terminated": played.terminated,
+                "stats": {k: float(v) for k, v in sorted(played.stats.items())},
                 "clock": clock,
             }
         )
         episode += 1
-        recent.append(float(ep_return))
+        recent.append(float(played.episode_return))
         eval_return = None
         if episode in eval_points:
             add_eval(episode)
@@ -290,7 +336,7 @@ def _train(
                 TrainProgress(
                     episode=episode,
                     n_episodes=config.episodes,
-                    epsilon=float(epsilon),
+                    epsilon=float(played.epsilon),
                     recent_return=float(np.mean(recent)),
                     eval_return=eval_return,
                 )
@@ -302,7 +348,7 @@ def _train(
 def _write_artefact(
     config: TrainTeacherConfig,
     build: Build,
-    learner: ComaLearner | PPOLearner,
+    learner: ComaLearner | PPOLearner | SarsaLearner,
     env: Any,
     history: list[dict[str, Any]],
     evals: list[dict[str, Any]],
@@ -340,7 +386,7 @@ def _write_artefact(
 
 
 def _restore(
-    checkpoint: Path, learner: ComaLearner | PPOLearner, build: Build, resume: bool
+    checkpoint: Path, learner: ComaLearner | PPOLearner | SarsaLearner, build: Build, resume: bool
 ) -> dict[str, Any]:
     """The training state to start from: the checkpoint's with ``resume`` (learner loaded), else
     an empty history at episode / iteration 0."""
@@ -355,7 +401,10 @@ def _restore(
 
 
 def _checkpoint_state(
-    learner: ComaLearner | PPOLearner, history: list[dict[str, Any]], episode: int, clock: int
+    learner: ComaLearner | PPOLearner | SarsaLearner,
+    history: list[dict[str, Any]],
+    episode: int,
+    clock: int,
 ) -> dict[str, Any]:
     return {"learner": learner.state_dict(), "history": history, "episode": episode, "clock": clock}
 
