@@ -1102,6 +1102,19 @@ def _unavailable(cell: Cell) -> str | None:
     return None
 
 
+def _student_unavailable(cell: Cell, teacher: Any) -> str | None:
+    """Why an advised student of ``teacher``'s env cannot be trained yet (None if it can)."""
+    from eaa_cli.stages.advise import ADVISED_LEARNERS
+    from eaa_cli.stages.teachers import default_learner
+
+    if cell.stage != "advise" or teacher is None:
+        return None
+    learner = default_learner(teacher.env)
+    if learner in ADVISED_LEARNERS:
+        return None
+    return f"advising a {learner} student ({teacher.env}; #8)"
+
+
 def plan(
     pipelines: Sequence[Pipeline | str | os.PathLike],
     scale: str,
@@ -1149,6 +1162,10 @@ def plan(
             continue
         spec = STAGES.get(cell.stage)
         teacher = teacher_of.get(cell.deps[0]) if cell.deps else None
+        not_advised = _student_unavailable(cell, teacher)
+        if not_advised is not None:
+            pc.status, pc.reason = "missing", f"needs {cell.needs or not_advised}"
+            continue
         try:
             config = _make_config(spec.config_cls(), cell.config, cell.stage)
             doc = _stage_doc(cell.stage, config, [configs[d] for d in cell.deps], teacher)

@@ -381,7 +381,7 @@ def test_the_paper_pipelines_declare_every_figure(tmp_path) -> None:
         "transfer": 13 * 5 + 2 * 5,
     }
     reasons = {pc.reason for pc in paper.by_status("missing")}
-    assert reasons - {"needs #8 (the HFO 2v2 environment)"} == {"needs #9 (Learn to Teach)"}
+    assert reasons - {"needs #8 (advising SARSA students)"} == {"needs #9 (Learn to Teach)"}
     quick = plan(paths, "quick", store)
     # every env 2 seeds (fig4, fig5); the transfer figures 3 seeds
     assert todo(quick) == {

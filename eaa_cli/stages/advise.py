@@ -89,6 +89,7 @@ __all__ = [
     "LoadedRun",
     "load_run",
     "DEFAULT_EPISODES",
+    "ADVISED_LEARNERS",
     "settings_family",
     "CURVES_FILE",
     "MODEL_FILE",
@@ -102,6 +103,9 @@ MODEL_FILE = "internal_model.json"
 EVENTS_FILE = "events.mcap"
 STUDENT_FILE = "student.pt"
 STUDENT_INFO_FILE = "student.json"
+
+ADVISED_LEARNERS: tuple[str, ...] = ("coma", "ppo")
+"""The student learners the advised step drives (SARSA students for HFO come with #8)."""
 
 DEFAULT_EPISODES: dict[str, int] = {"4room": 5000, "14room": 16000, "pacman": 10000}
 """Training episodes per env family (the paper's lengths; Pacman: ≈ 750k steps, spec §1.6)."""
@@ -390,6 +394,11 @@ def advise(
     loaded = load_teacher(store, teacher)
     loaded_tree = load_tree(store, tree) if tree is not None else None
     _check_inputs(config, loaded, loaded_tree)
+    if default_learner(loaded.env_id) not in ADVISED_LEARNERS:
+        raise ConfigError(
+            f"advising a {default_learner(loaded.env_id)} student ({loaded.env_id}) is not built "
+            f"yet; advise USAR (COMA) or Pacman (PPO) students"
+        )
     env = loaded.make_env()
     family = settings_family(loaded.env_id, env)
     settings = config.settings(family)
