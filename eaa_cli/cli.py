@@ -557,6 +557,26 @@ class HeuristicName(str, Enum):
     mistake = "mistake"
 
 
+HeuristicOpt = Annotated[
+    HeuristicName, typer.Option("--heuristic", help="When the teacher advises.")
+]
+TreeOpt = Annotated[
+    str | None, typer.Option("--tree", help="Tree distilled from the teacher (needed for eaa).")
+]
+EvalEveryOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--eval-every",
+        min=1,
+        help="Episodes between evaluations (default episodes // 200).",
+        show_default=False,
+    ),
+]
+EvalEpisodesOpt = Annotated[
+    int, typer.Option("--eval-episodes", min=1, help="Greedy episodes per evaluation.")
+]
+
+
 class AdviseMethod(str, Enum):
     """Advising methods (``eaa_cli.advising.student.METHODS``)."""
 
@@ -588,13 +608,8 @@ class TeacherMode(str, Enum):
 def advise_cmd(
     ctx: typer.Context,
     teacher: Annotated[str, typer.Option("--teacher", help="Teacher artefact id or name.")],
-    tree: Annotated[
-        str | None,
-        typer.Option("--tree", help="Tree distilled from the teacher (needed for eaa)."),
-    ] = None,
-    heuristic: Annotated[
-        HeuristicName, typer.Option("--heuristic", help="When the teacher advises.")
-    ] = HeuristicName.mistake,
+    tree: TreeOpt = None,
+    heuristic: HeuristicOpt = HeuristicName.mistake,
     method: Annotated[
         AdviseMethod,
         typer.Option(
@@ -639,18 +654,8 @@ def advise_cmd(
             show_default=False,
         ),
     ] = None,
-    eval_every: Annotated[
-        int | None,
-        typer.Option(
-            "--eval-every",
-            min=1,
-            help="Episodes between evaluations (default episodes // 200).",
-            show_default=False,
-        ),
-    ] = None,
-    eval_episodes: Annotated[
-        int, typer.Option("--eval-episodes", min=1, help="Greedy episodes per evaluation.")
-    ] = 20,
+    eval_every: EvalEveryOpt = None,
+    eval_episodes: EvalEpisodesOpt = 20,
     teacher_mode: Annotated[
         TeacherMode, typer.Option("--teacher-mode", help="network, or the tree alone.")
     ] = TeacherMode.network,
@@ -763,10 +768,7 @@ def transfer_cmd(
         str | None,
         typer.Option("--teacher", help="Source teacher artefact id or name (not for continue)."),
     ] = None,
-    tree: Annotated[
-        str | None,
-        typer.Option("--tree", help="Tree distilled from the teacher (needed for eaa)."),
-    ] = None,
+    tree: TreeOpt = None,
     from_run: Annotated[
         str | None,
         typer.Option("--from-run", help="continue: the EAA run (in the source env) to go on from."),
@@ -778,9 +780,7 @@ def transfer_cmd(
             help="eaa, aa, scratch, nn-transfer, nn-pretrain, or continue (no teacher).",
         ),
     ] = TransferMethod.eaa,
-    heuristic: Annotated[
-        HeuristicName, typer.Option("--heuristic", help="When the teacher advises.")
-    ] = HeuristicName.mistake,
+    heuristic: HeuristicOpt = HeuristicName.mistake,
     teacher_mode: Annotated[
         TransferTeacherMode,
         typer.Option("--teacher-mode", help="nn+tree (network advises, tree explains) or tree."),
@@ -818,18 +818,8 @@ def transfer_cmd(
             "--budget", help="Advised pairs (default per env family).", show_default=False
         ),
     ] = None,
-    eval_every: Annotated[
-        int | None,
-        typer.Option(
-            "--eval-every",
-            min=1,
-            help="Episodes between evaluations (default episodes // 200).",
-            show_default=False,
-        ),
-    ] = None,
-    eval_episodes: Annotated[
-        int, typer.Option("--eval-episodes", min=1, help="Greedy episodes per evaluation.")
-    ] = 20,
+    eval_every: EvalEveryOpt = None,
+    eval_episodes: EvalEpisodesOpt = 20,
     seed: SeedOpt = 0,
     name: NameOpt = None,
     force: ForceOpt = False,

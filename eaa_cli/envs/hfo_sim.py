@@ -245,13 +245,28 @@ def _open_angle(
     sx: float, sy: float, bot: float, top: float, opps: Sequence[tuple[float, float]], max_d: float
 ) -> float:
     """HFO's calcLargestOpenAngle: largest gap of [bot, top] left by opponents nearer than max_d."""
-    intervals = [(bot, top)]
+    blockers = []
     for ox, oy in opps:
         dx = ox - sx
         dy = oy - sy
-        d = math.sqrt(dx * dx + dy * dy)
+        blockers.append((ox, oy, math.sqrt(dx * dx + dy * dy)))
+    return _largest_gap(sx, sy, bot, top, blockers, max_d)
+
+
+def _largest_gap(
+    sx: float,
+    sy: float,
+    bot: float,
+    top: float,
+    blockers: Sequence[tuple[float, float, float]],
+    max_d: float,
+) -> float:
+    """The widest part of [bot, top] left after cutting out each blocker (x, y, distance) nearer
+    than ``max_d``, seen from (sx, sy) with half-width atan(OPEN_HALF_WIDTH / distance)."""
+    intervals = [(bot, top)]
+    for ox, oy, d in blockers:
         if d < max_d:
-            phi = math.atan2(dy, dx)
+            phi = math.atan2(oy - sy, ox - sx)
             h = math.atan2(OPEN_HALF_WIDTH, d)
             lo = phi - h
             hi = phi + h
@@ -284,26 +299,7 @@ def _open_angle2(
     max_d: float,
 ) -> float:
     """:func:`_open_angle` for exactly two opponents at known distances ``ad``, ``bd``."""
-    intervals = [(bot, top)]
-    for ox, oy, d in ((ax, ay, ad), (bx, by, bd)):
-        if d < max_d:
-            phi = math.atan2(oy - sy, ox - sx)
-            h = math.atan2(OPEN_HALF_WIDTH, d)
-            lo = phi - h
-            hi = phi + h
-            split = []
-            for a, b in intervals:
-                if hi < a or lo > b:
-                    split.append((a, b))
-                else:
-                    split.append((a, lo))
-                    split.append((hi, b))
-            intervals = split
-    best = 0.0
-    for a, b in intervals:
-        if b - a > best:
-            best = b - a
-    return best
+    return _largest_gap(sx, sy, bot, top, ((ax, ay, ad), (bx, by, bd)), max_d)
 
 
 def _defender_home(bx: float, by: float) -> tuple[float, float]:
