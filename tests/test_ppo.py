@@ -295,6 +295,33 @@ def test_buffer_returns_and_batch_layout(bootstrap: bool) -> None:
         buffer.add(*([np.zeros(4)] * 7), logits=np.zeros((4, 3)))
 
 
+def test_reward_scale_scales_the_learning_signal_only() -> None:
+    """reward_scale multiplies the rewards inside GAE; the stored rewards stay raw."""
+    raw, scaled = (
+        RolloutBuffer(3, 4, 2, gamma=0.9, gae_lambda=0.5, reward_scale=k) for k in (1.0, 0.01)
+    )
+    for buffer, k in ((raw, 1.0), (scaled, 0.01)):
+        for t in range(3):
+            buffer.add(
+                np.zeros((4, 2), np.float32),
+                np.zeros(4, np.int64),
+                np.zeros(4),
+                GAE_VALUES[t] * k,  # the critic predicts in the scaled units
+                GAE_REWARDS[t],
+                GAE_TERM[t],
+                GAE_TRUNC[t],
+                logits=np.zeros((4, 4)),
+            )
+    adv_raw, target_raw = raw.compute_returns(GAE_LAST)
+    adv_scaled, target_scaled = scaled.compute_returns(GAE_LAST * 0.01)
+    np.testing.assert_allclose(adv_scaled, adv_raw * 0.01, rtol=1e-5, atol=1e-7)
+    np.testing.assert_allclose(target_scaled, target_raw * 0.01, rtol=1e-5, atol=1e-7)
+    np.testing.assert_array_equal(scaled.rewards, raw.rewards)  # returns are reported raw
+    assert PPOConfig().reward_scale == 0.01 and PPOConfig(reward_scale=1.0).reward_scale == 1.0
+    with pytest.raises(ConfigError, match="'reward_scale' must be a float > 0; got 0."):
+        PPOConfig(reward_scale=0.0)
+
+
 def test_buffer_needs_final_values_to_bootstrap() -> None:
     buffer = RolloutBuffer(1, 2, 1, bootstrap_truncated=True)
     with pytest.raises(AssertionError, match="needs final_values"):
