@@ -311,3 +311,64 @@ def test_legacy_rebuild_keeps_pairs_until_the_rebuild_and_drops_the_exhausting_e
     _episode(dropped, _teacher(budget=3), episode_idx=0)
     dropped.end_training_episode(0, 0)  # the budget ran out in this episode: its pairs are lost
     assert dropped.model_sizes == [0, 0]
+
+
+def test_per_agent_budgets_are_spent_separately() -> None:
+    h = make_heuristic("early", HeuristicConfig(), n_agents=2)
+    teacher = Teacher(
+        network=None, tree=_policy(), heuristic=h, budget=2, budget_per_agent=True, n_agents=2
+    )
+    assert teacher.budget == 4 and teacher.budget_of(0) == teacher.budget_of(1) == 2
+    obs = np.zeros((2, N_OBS), np.float32)
+    masks = np.ones((2, N_ACT), np.int8)
+    given = []
+    for _ in range(3):
+        teacher.observe(obs, masks, obs, student_logits=np.zeros((2, N_ACT), np.float32))
+        given.append(teacher.advise(0, student_action=1, tree_input=obs[0], training=True))
+    assert [a is not None for a in given] == [True, True, False]  # the medic's own 2
+    assert [a.budget_left for a in given[:2]] == [1, 0]
+    assert teacher.budget_of(0) == 0 and teacher.budget_of(1) == 2 and teacher.budget == 2
+    shared = _teacher(budget=2)
+    assert shared.budget_of(0) == shared.budget_of(1) == shared.budget == 2
+
+
+class _OneLegalMedic:
+    """USAR 4-room whose medic may only go 'up' (a stand-in for HFO's MOVE-only steps)."""
+
+    def __init__(self) -> None:
+        self.env = make("usar-4room")
+        self.config = self.env.config
+
+    def _fix(self, masks):
+        masks = masks.copy()
+        masks[0] = 0
+        masks[0, 0] = 1
+        return masks
+
+    def reset_arrays(self, seed):
+        obs, masks = self.env.reset_arrays(seed)
+        return obs, self._fix(masks)
+
+    def step_arrays(self, actions):
+        obs, masks, *rest = self.env.step_arrays(actions)
+        return (obs, self._fix(masks), *rest)
+
+    def state(self):
+        return self.env.state()
+
+
+def test_an_agent_with_one_legal_action_is_neither_advised_nor_reusing() -> None:
+    student, teacher, log = _student(), _teacher(budget=1000), _Log()
+    res = run_training_episode(
+        _OneLegalMedic(),
+        student,
+        teacher,
+        episode_idx=0,
+        seed=3,
+        rng=np.random.default_rng(0),
+        heuristic="early",
+        log=log,
+    )
+    assert {a.agent for a in log.of("Advice")} == {"engineer"}
+    assert all(r.agent == "engineer" for r in log.of("Reuse"))
+    assert (res.batch.actions[: res.length, 0] == 0).all()  # the medic took its only action

@@ -50,17 +50,19 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-DEFAULT_BUDGETS: dict[str, int] = {"4room": 10000, "14room": 30000, "pacman": 10}
-"""Advice budget per env family (USAR: spec §3.4 ``teacher_max_advice_budget``; Pacman: b = 10)."""
+DEFAULT_BUDGETS: dict[str, int] = {"4room": 10000, "14room": 30000, "pacman": 10, "hfo": 300}
+"""Advice budget per env family (USAR: spec §3.4 ``teacher_max_advice_budget``; Pacman: b = 10;
+HFO: 300 per agent, spec §2.8)."""
 
 DEFAULT_THRESHOLDS: dict[str, dict[str, float]] = {
     "4room": {"importance": 1.5, "mistake": 3.0},
     "14room": {"importance": 2.0, "mistake": 2.0},
     "pacman": {"importance": 0.4, "mistake": 0.3},
+    "hfo": {"importance": 0.7, "mistake": 0.3},
 }
 """Importance threshold t per env family and heuristic (USAR spec §3.4, Pacman spec §1.8)."""
 
-DEFAULT_ALTERNATIVE_EVERY: dict[str, int] = {"4room": 4, "14room": 4, "pacman": 5}
+DEFAULT_ALTERNATIVE_EVERY: dict[str, int] = {"4room": 4, "14room": 4, "pacman": 5, "hfo": 5}
 """The alternative heuristic's period k per env family (USAR: 4; Pacman: every 5th call)."""
 
 

@@ -8,6 +8,9 @@ For agent i at step t of training episode j:
     confident explanation is stored in the internal model at once (``/advice``, ``/explanation``);
 (c) else take the student's own sampled action.
 
+An agent with a single legal action (HFO between its decision epochs) has nothing to decide: it
+takes that action, and neither the internal model nor the teacher is consulted.
+
 The learner is trained on the EXECUTED actions (advised, reused or its own; a PPO student can
 record its sampled ones instead, the original Pacman code's behaviour), and the teacher network sees
 every step with those executed actions. The learner records the episode through its
@@ -297,7 +300,10 @@ def run_training_episode(
                 rng=rng,
             )
         executed = proposal.copy()
+        single = (masks > 0).sum(axis=1) <= 1
         for i in range(n):
+            if single[i]:  # one legal action (HFO between decision epochs): nothing to decide
+                continue
             if student.method.random_actions:  # the "random action" reference
                 avail = np.flatnonzero(masks[i])
                 executed[i] = int(avail[rng.integers(avail.size)])
@@ -367,7 +373,7 @@ def run_training_episode(
                             )
                         continue
             # --- (b) ask the teacher: budget left and the heuristic fires
-            if teacher is None or teacher.budget <= 0:
+            if teacher is None or teacher.budget_of(i) <= 0:
                 continue
             if cfg.legacy_ask_only_before_first_tree and student.model_built:
                 continue
@@ -493,7 +499,7 @@ def _memory_step(
     memory = student.reuse
     assert memory is not None
     key = memory.key(obs_row)
-    budget = teacher.budget if teacher is not None else 0
+    budget = teacher.budget_of(i) if teacher is not None else 0
     action = memory.decide(
         i, key, training=True, rng=rng, budget_left=budget, logits=logits, mask=mask
     )
@@ -632,7 +638,7 @@ def run_eval_episode(
                 ):
                     actions[i] = action
                     continue
-            if legacy and teacher.budget > 0:
+            if legacy and teacher.budget_of(i) > 0:
                 advice = teacher.advise(
                     i,
                     student_action=int(proposal[i]),

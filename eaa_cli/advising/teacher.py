@@ -87,6 +87,9 @@ class Teacher:
     heuristic : decides when to advise
     budget : advised (agent, step) pairs allowed in training; never goes below 0
     explain : attach explanations (EAA); False = plain action advising (AA)
+    budget_per_agent : give every agent its own ``budget`` (the original HFO: one teacher process
+        per agent; needs ``n_agents``) instead of one pool shared by all agents
+    n_agents : number of agents (for ``budget_per_agent``)
     """
 
     def __init__(
@@ -97,6 +100,8 @@ class Teacher:
         heuristic: Heuristic,
         budget: int,
         explain: bool = True,
+        budget_per_agent: bool = False,
+        n_agents: int = 1,
     ) -> None:
         if isinstance(budget, bool) or not isinstance(budget, (int, np.integer)) or budget < 0:
             raise ConfigError(f"'budget' must be an int >= 0; got {budget!r}.")
@@ -107,14 +112,23 @@ class Teacher:
         self.network = network
         self.tree = tree
         self.heuristic = heuristic
-        self.budget = int(budget)
-        """budget left"""
+        self._pools = [int(budget)] * (int(n_agents) if budget_per_agent else 1)
+        self.budget_per_agent = bool(budget_per_agent)
         self.explain = explain
         self.n_advised = 0
         """advice given in training (budget spent)"""
         self._actions: NDArray[np.int64] | None = None
         self._importance: NDArray[np.float64] | None = None
         self._tree_actions: NDArray[np.int64] | None = None
+
+    @property
+    def budget(self) -> int:
+        """Budget left (summed over the agents' budgets with ``budget_per_agent``)."""
+        return sum(self._pools)
+
+    def budget_of(self, agent_idx: int) -> int:
+        """Budget left for agent ``agent_idx`` (the shared pool unless ``budget_per_agent``)."""
+        return self._pools[agent_idx if self.budget_per_agent else 0]
 
     @property
     def mode(self) -> str:
@@ -192,7 +206,8 @@ class Teacher:
 
         Budget is spent only when ``training``; evaluation advice (the legacy protocol) is free.
         """
-        if self.budget <= 0:
+        pool = agent_idx if self.budget_per_agent else 0
+        if self._pools[pool] <= 0:
             return None
         assert self._actions is not None, "call observe() before advise()"
         action = int(self._actions[agent_idx])
@@ -200,7 +215,7 @@ class Teacher:
         if not self.heuristic.fires(agent_idx, imp, action, int(student_action)):
             return None
         if training:
-            self.budget -= 1
+            self._pools[pool] -= 1
             self.n_advised += 1
         explanation, reason = None, None
         if self.explain:
@@ -220,5 +235,5 @@ class Teacher:
             importance=imp,
             explanation=explanation,
             no_explanation_reason=reason,
-            budget_left=self.budget,
+            budget_left=self._pools[pool],
         )

@@ -65,6 +65,7 @@ from eaa_cli.errors import ConfigError, is_int
 from eaa_cli.events import Episode, Eval, EventWriter
 from eaa_cli.learners.coma import ComaConfig
 from eaa_cli.learners.ppo import PPOConfig
+from eaa_cli.learners.sarsa import SarsaConfig
 from eaa_cli.seeding import child_seed, make_rng, single_threaded
 from eaa_cli.stages.distill import LoadedTree, load_tree
 from eaa_cli.stages.teachers import (
@@ -104,10 +105,14 @@ EVENTS_FILE = "events.mcap"
 STUDENT_FILE = "student.pt"
 STUDENT_INFO_FILE = "student.json"
 
-ADVISED_LEARNERS: tuple[str, ...] = ("coma", "ppo")
-"""The student learners the advised step drives (SARSA students for HFO come with #8)."""
+ADVISED_LEARNERS: tuple[str, ...] = ("coma", "ppo", "sarsa")
+"""The student learners the advised step drives."""
 
-DEFAULT_EPISODES: dict[str, int] = {"4room": 5000, "14room": 16000, "pacman": 10000}
+BUDGET_PER_AGENT: frozenset[str] = frozenset({"hfo"})
+"""Env families whose budget is per agent (the original HFO ran one teacher process per agent,
+spec/pacman_hfo_original.md §2.8); elsewhere one pool is shared by all agents."""
+
+DEFAULT_EPISODES: dict[str, int] = {"4room": 5000, "14room": 16000, "pacman": 10000, "hfo": 2000}
 """Training episodes per env family (the paper's lengths; Pacman: ≈ 750k steps, spec §1.6)."""
 
 
@@ -171,6 +176,8 @@ class AdviseConfig:
     )
     """the student's PPO hyperparameters (Pacman; the original's values: one game, an update
     every 5,000 steps)"""
+    sarsa: SarsaConfig = field(default_factory=SarsaConfig)
+    """the student's SARSA hyperparameters (HFO; the original's values)"""
 
     def __post_init__(self) -> None:
         HEURISTICS.get(self.heuristic)  # UnknownNameError with "did you mean"
@@ -223,7 +230,9 @@ class AdviseConfig:
         student's own learner's hyperparameters (``learner`` = ``"coma"`` or ``"ppo"``)."""
         doc = asdict(self)
         doc["alternative_every"] = self.heuristic_config(family).alternative_every
-        doc.pop("ppo" if learner == "coma" else "coma")
+        for other in ("coma", "ppo", "sarsa"):  # only the student's own learner's settings
+            if other != learner:
+                doc.pop(other)
         method = METHODS.get(self.method)
         if method.reuse_rule is None:
             doc.pop("reuse_variant")  # only memory-based runs have one (older ids unchanged)
@@ -480,7 +489,9 @@ def _run(
     n_agents = len(agents)
     policy = loaded_tree.policy if loaded_tree is not None else None
     tree_id = loaded_tree.manifest.id if loaded_tree is not None else ""
-    learner_config = config.ppo if default_learner(loaded.env_id) == "ppo" else config.coma
+    learner_config = {"coma": config.coma, "ppo": config.ppo, "sarsa": config.sarsa}[
+        default_learner(loaded.env_id)
+    ]
     learner = make_learner(env, learner_config, child_seed(config.seed, "student"))
     if plan.init_policy is not None:
         learner.load_policy_state_dict(plan.init_policy)
@@ -501,6 +512,8 @@ def _run(
             heuristic=heuristic,
             budget=settings.budget,
             explain=method.uses_memory,
+            budget_per_agent=settings.family in BUDGET_PER_AGENT,
+            n_agents=n_agents,
         )
     student = Student(
         learner=learner,
@@ -717,6 +730,9 @@ def _run(
         )
     )
     metrics = _metrics(curve, settings, student, agents, exhausted_at, budget_left, clock, method)
+    if teacher is not None and teacher.budget_per_agent:
+        metrics["budget"] = settings.budget * n_agents  # the total; each agent had settings.budget
+        metrics["budget_per_agent"] = settings.budget
     if plan.shift is not None:
         metrics["n_reject"] = sum(student.n_reject)
     if student.reuse is not None:
