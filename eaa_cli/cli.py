@@ -238,14 +238,18 @@ def train_teacher_cmd(
         str, typer.Option("--env", help="Registered env id (eaa envs list).")
     ] = "usar-4room",
     episodes: Annotated[
-        int | None, typer.Option("--episodes", min=1, help="COMA: training episodes [16000].")
+        int | None,
+        typer.Option("--episodes", min=1, help="COMA / SARSA: training episodes [16000]."),
     ] = None,
     iterations: Annotated[
         int | None,
         typer.Option("--iterations", min=1, help="PPO: iterations of 5,000 steps [150]."),
     ] = None,
     learner: Annotated[
-        str | None, typer.Option("--learner", help="coma or ppo [the env's: USAR coma, Pacman ppo]")
+        str | None,
+        typer.Option(
+            "--learner", help="coma, ppo or sarsa [the env's: USAR coma, Pacman ppo, HFO sarsa]"
+        ),
     ] = None,
     seed: SeedOpt = 0,
     name: NameOpt = None,
