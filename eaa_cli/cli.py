@@ -699,18 +699,11 @@ def advise_cmd(
         seed=seed,
     )
     store = _store(ctx)
-    with _stage_progress(
+    manifest = _advised_run(
         f"[bold]advise[/bold] {method.value}-{heuristic.value}",
-        (
-            "return {task.fields[ret]:.2f}  budget {task.fields[budget]}  "
-            "model {task.fields[size]}  eval {task.fields[ev]}"
-        ),
+        episodes,
         as_json,
-    ) as bar:
-        task = bar.add_task("advise", total=episodes, ret=0.0, budget="-", size=0, ev="-")
-        on_progress = _run_progress(bar, task)
-
-        manifest = advise(
+        lambda progress: advise(
             config,
             teacher,
             tree,
@@ -718,8 +711,9 @@ def advise_cmd(
             name=name,
             force=force,
             command=["eaa", *sys.argv[1:]],
-            progress=on_progress,
-        )
+            progress=progress,
+        ),
+    )
     _render_manifest_summary(manifest, store, as_json, title="run")
 
 
@@ -731,16 +725,28 @@ def _manifest_env(manifest) -> str:
     return str(config.get("env", ""))
 
 
-def _run_progress(bar, task):
-    """The progress callback of an advised run (``advise``, ``transfer``) for a rich bar."""
+def _advised_run(title: str, episodes: int | None, as_json: bool, build: Callable) -> Any:
+    """Run an advised-student stage (``advise``, ``transfer``) under a progress bar:
+    ``build(progress)`` runs the stage with the bar's callback and returns its manifest."""
+    with _stage_progress(
+        title,
+        "return {task.fields[ret]:.2f}  budget {task.fields[budget]}  "
+        "model {task.fields[size]}  eval {task.fields[ev]}",
+        as_json,
+    ) as bar:
+        task = bar.add_task("run", total=episodes, ret=0.0, budget="-", size=0, ev="-")
 
-    def on_progress(p) -> None:
-        fields = {"ret": p.recent_return, "budget": p.budget_left, "size": p.internal_model_size}
-        if p.eval_return is not None:
-            fields["ev"] = f"{p.eval_return:.2f}"
-        bar.update(task, completed=p.episode, total=p.n_episodes, **fields)
+        def on_progress(p) -> None:
+            fields = {
+                "ret": p.recent_return,
+                "budget": p.budget_left,
+                "size": p.internal_model_size,
+            }
+            if p.eval_return is not None:
+                fields["ev"] = f"{p.eval_return:.2f}"
+            bar.update(task, completed=p.episode, total=p.n_episodes, **fields)
 
-    return on_progress
+        return build(on_progress)
 
 
 class TransferMethod(str, Enum):
@@ -854,18 +860,11 @@ def transfer_cmd(
         seed=seed,
     )
     store = _store(ctx)
-    with _stage_progress(
+    manifest = _advised_run(
         f"[bold]transfer[/bold] {method.value} → {target_env}",
-        (
-            "return {task.fields[ret]:.2f}  budget {task.fields[budget]}  "
-            "model {task.fields[size]}  eval {task.fields[ev]}"
-        ),
+        episodes,
         as_json,
-    ) as bar:
-        task = bar.add_task("transfer", total=episodes, ret=0.0, budget="-", size=0, ev="-")
-        on_progress = _run_progress(bar, task)
-
-        manifest = transfer(
+        lambda progress: transfer(
             config,
             store,
             teacher=teacher,
@@ -874,8 +873,9 @@ def transfer_cmd(
             name=name,
             force=force,
             command=["eaa", *sys.argv[1:]],
-            progress=on_progress,
-        )
+            progress=progress,
+        ),
+    )
     _render_manifest_summary(manifest, store, as_json, title="run")
 
 

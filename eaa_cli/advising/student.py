@@ -356,21 +356,19 @@ def run_training_episode(
                         action = UNDECIDED  # the branch is not followed; go on to (b)
                 if action != UNDECIDED and masks[i, action] > 0:
                     if reuse_p >= 1.0 or rng.random() < reuse_p:
-                        executed[i] = action
-                        counts[2] += 1
-                        student.n_reuse[i] += 1
-                        if log is not None:
-                            log(
-                                Reuse(
-                                    episode=episode_idx,
-                                    step=t,
-                                    agent=agents[i],
-                                    leaf_id=leaf,
-                                    action=action,
-                                    explanation_ids=[eid],
-                                ),
-                                clock + t,
-                            )
+                        _reuse(
+                            student,
+                            i,
+                            action,
+                            executed,
+                            counts,
+                            log,
+                            episode_idx,
+                            t,
+                            clock,
+                            leaf_id=leaf,
+                            explanation_ids=[eid],
+                        )
                         continue
             # --- (b) ask the teacher: budget left and the heuristic fires
             if teacher is None or teacher.budget_of(i) <= 0:
@@ -504,22 +502,20 @@ def _memory_step(
         i, key, training=True, rng=rng, budget_left=budget, logits=logits, mask=mask
     )
     if action is not None:
-        executed[i] = action
-        counts[2] += 1
-        student.n_reuse[i] += 1
-        if log is not None:
-            log(
-                Reuse(
-                    episode=episode_idx,
-                    step=t,
-                    agent=student.agents[i],
-                    leaf_id=-1,
-                    action=int(action),
-                    explanation_ids=[],
-                    memory_key=memory.key_repr(key),
-                ),
-                clock + t,
-            )
+        _reuse(
+            student,
+            i,
+            int(action),
+            executed,
+            counts,
+            log,
+            episode_idx,
+            t,
+            clock,
+            leaf_id=-1,
+            explanation_ids=[],
+            memory_key=memory.key_repr(key),
+        )
         return
     if teacher is None or budget <= 0 or not memory.wants_advice(i, key, rng=rng):
         return
@@ -532,6 +528,30 @@ def _memory_step(
     if log is not None:
         log(
             _advice_event(advice, student.agents[i], heuristic, proposal, episode_idx, t), clock + t
+        )
+
+
+def _reuse(
+    student: Student,
+    i: int,
+    action: int,
+    executed: NDArray,
+    counts: list[int],
+    log: EventLog | None,
+    episode_idx: int,
+    t: int,
+    clock: int,
+    **where: Any,
+) -> None:
+    """Agent ``i`` executes a stored action: count it and log ``/reuse`` (``where`` = the event's
+    leaf_id, explanation_ids and, for an advice memory, memory_key)."""
+    executed[i] = action
+    counts[2] += 1
+    student.n_reuse[i] += 1
+    if log is not None:
+        log(
+            Reuse(episode=episode_idx, step=t, agent=student.agents[i], action=action, **where),
+            clock + t,
         )
 
 
