@@ -543,10 +543,7 @@ def test_seeded_reset_ignores_the_history() -> None:
     [
         ({"n_offense": 3}, "'n_offense' must be 2 (the simulator is 2v2); got 3."),
         ({"n_defense": 1}, "'n_defense' must be 2 (the simulator is 2v2); got 1."),
-        (
-            {"backend": "server"},
-            "'backend' must be 'sim' (the real-server adapter is a separate env); got 'server'.",
-        ),
+        ({"backend": "grpc"}, "'backend' must be one of 'sim', 'server'; got 'grpc'."),
         ({"episode_limit": 0}, "'episode_limit' must be an int >= 3; got 0."),
         ({"episode_limit": 2.5}, "'episode_limit' must be an int >= 3; got 2.5."),
         ({"untouched_limit": 1}, "'untouched_limit' must be an int >= 2; got 1."),

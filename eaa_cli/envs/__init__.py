@@ -206,14 +206,15 @@ register(
     )
 )
 
-# The paper's HFO 2v2 task (DESIGN.md §6, spec/hfo_simulator.md): the built-in simulator.
+# The paper's HFO 2v2 task (DESIGN.md §6, spec/hfo_simulator.md): the built-in simulator, or a
+# running HFO server with backend="server" (eaa_cli.envs.hfo_server).
 register(
     EnvSpec(
         id="hfo-2v2",
         entry_point="eaa_cli.envs.hfo:HfoEnv",
         config_entry_point="eaa_cli.envs.hfo:HfoConfig",
         kwargs={},
-        description="Half Field Offense, 2 learning attackers vs goalie + defender (simulator)",
+        description="Half Field Offense, 2 learning attackers vs goalie + defender (simulator or real server)",
         family="hfo",
     )
 )

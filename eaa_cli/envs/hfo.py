@@ -4,7 +4,7 @@
 |---|---|
 | Id | `hfo-2v2` |
 | Import | `from eaa_cli.envs import make; env = make("hfo-2v2")` |
-| Backend | `"sim"`: the built-in half-field simulator (`eaa_cli.envs.hfo_sim`) |
+| Backend | `"sim"`: built-in simulator (`hfo_sim`); `"server"`: a running HFO (`hfo_server`) |
 | Parallel API | yes (`HfoEnv`); fast array path `reset_arrays` / `step_arrays` |
 | Agents | `agents = ["offense_7", "offense_11"]` (index 0 = unum 7, 1 = unum 11) |
 | Action space | `Discrete(5)`: 0 SHOOT, 1 DRIBBLE, 2 PASS, 3 MOVE, 4 NOOP |
@@ -140,7 +140,7 @@ make("hfo-2v2", backend="sim", n_offense=2, n_defense=2, episode_limit=1000,
 
 | parameter | type | default | description |
 |---|---|---|---|
-| backend | "sim" | "sim" | the built-in simulator (the real-server adapter is separate) |
+| backend | "sim" or "server" | "sim" | the simulator, or a running HFO server (`HfoServerEnv`) |
 | n_offense | int | 2 | learning attackers; only 2 is supported |
 | n_defense | int | 2 | goalie + field defender; only 2 is supported |
 | episode_limit | int | 1000 | frames per trial (`--frames-per-trial`) |
@@ -149,6 +149,11 @@ make("hfo-2v2", backend="sim", n_offense=2, n_defense=2, episode_limit=1000,
 | shoot_fallback | "stale" or "best_ignoring_interception" | "stale" | SHOOT with no safe course |
 | dribble_preprocess_wins | bool | False | agent2d preprocessing replaces the dribble |
 | noise | bool | True | rcssserver's ball/player/kick/turn/tackle noise |
+
+`backend="server"` returns an `eaa_cli.envs.hfo_server.HfoServerEnv` (same interface, fields
+`port=6000, server_addr="localhost", team_name="base_left", config_dir=None,
+transport="process", timeout_s=30.0`; the simulator-only fields keep their defaults there); its
+module docstring is the manual.
 
 `render_mode="ansi"` makes `render()` return a text picture. `snapshot()` returns the state as an
 `HfoState`; `set_state(state)` installs one (tests, demos); `render_png(env_or_frames, path)` and
@@ -278,13 +283,30 @@ _OBS_HIGH[list(_UNUM_IDX)] = 11.0
 # Config
 # ----------------------------------------------------------------------------------------------
 
+# fields one backend ignores, with the values they must keep there (HfoConfig validation)
+_SERVER_ONLY_FIELDS: dict[str, object] = {
+    "port": 6000,
+    "server_addr": "localhost",
+    "team_name": "base_left",
+    "config_dir": None,
+    "transport": "process",
+    "timeout_s": 30.0,
+}
+_SIM_ONLY_FIELDS: dict[str, object] = {
+    "post_terminal_noops": 3,
+    "shoot_fallback": "stale",
+    "dribble_preprocess_wins": False,
+    "noise": True,
+}
+
 
 @dataclass(frozen=True, kw_only=True)
 class HfoConfig:
     """Settings of the HFO 2v2 env; the defaults are the authors' launch (S§2.2, `hfo-2v2`)."""
 
-    backend: Literal["sim"] = "sim"
-    """which game runs: "sim" = the built-in simulator (`spec/hfo_simulator.md`)"""
+    backend: Literal["sim", "server"] = "sim"
+    """which game runs: "sim" = the built-in simulator (`spec/hfo_simulator.md`), "server" = a
+    running HFO server through `hfo_py` (`eaa_cli.envs.hfo_server`, spec §8.2)"""
     n_offense: int = 2
     """learning attackers (`--offense-agents`); the simulator supports exactly 2"""
     n_defense: int = 2
@@ -309,13 +331,25 @@ class HfoConfig:
     noise: bool = True
     """rcssserver's noise on ball and player motion, kicks, turns and tackles; False gives a
     deterministic physics (tests, hand-checked trajectories)"""
+    port: int = 6000
+    """server backend: the HFO server's port (`bin/HFO --port`, HFO default 6000)"""
+    server_addr: str = "localhost"
+    """server backend: host of the HFO server (`connectToServer`'s server_addr)"""
+    team_name: str = "base_left"
+    """server backend: offense team the agents join (HFO's default, as the authors used)"""
+    config_dir: str | None = None
+    """server backend: agent2d formations directory for `connectToServer`; None =
+    `hfo_py.get_config_path()` (the authors passed bin/teams/base/config/formations-dt)"""
+    transport: Literal["process", "inline"] = "process"
+    """server backend: "process" runs each agent's HFOEnvironment in its own spawned process
+    (the spec's safest, as the authors ran them); "inline" runs both in this process on two
+    threads (the tests' fake hfo_py; untested with the real C++ library)"""
+    timeout_s: float = 30.0
+    """server backend: seconds to wait for the agents to connect and for each cycle's replies"""
 
     def __post_init__(self) -> None:
-        if self.backend != "sim":
-            raise ConfigError(
-                f"'backend' must be 'sim' (the real-server adapter is a separate env); "
-                f"got {self.backend!r}."
-            )
+        if self.backend not in ("sim", "server"):
+            raise ConfigError(f"'backend' must be one of 'sim', 'server'; got {self.backend!r}.")
         for name in ("n_offense", "n_defense"):
             value = getattr(self, name)
             if not (is_int(value) and value == 2):
@@ -344,6 +378,46 @@ class HfoConfig:
             value = getattr(self, name)
             if not isinstance(value, bool):
                 raise ConfigError(f"'{name}' must be a bool; got {value!r}.")
+        self._check_server_fields()
+
+    def _check_server_fields(self) -> None:
+        if not (is_int(self.port) and 1 <= self.port <= 65535):
+            raise ConfigError(f"'port' must be an int in [1, 65535]; got {self.port!r}.")
+        for name in ("server_addr", "team_name"):
+            value = getattr(self, name)
+            if not (isinstance(value, str) and value and not any(c.isspace() for c in value)):
+                raise ConfigError(
+                    f"'{name}' must be a non-empty string without spaces; got {value!r}."
+                )
+        if self.config_dir is not None and not (
+            isinstance(self.config_dir, str) and self.config_dir
+        ):
+            raise ConfigError(
+                f"'config_dir' must be a non-empty string or None; got {self.config_dir!r}."
+            )
+        if self.transport not in ("process", "inline"):
+            raise ConfigError(
+                f"'transport' must be one of 'process', 'inline'; got {self.transport!r}."
+            )
+        if not (is_real(self.timeout_s) and self.timeout_s > 0):
+            raise ConfigError(f"'timeout_s' must be a number > 0; got {self.timeout_s!r}.")
+        # each backend's own fields only: a value the chosen backend ignores is an error
+        if self.backend == "sim":
+            own, other = _SERVER_ONLY_FIELDS, "server"
+        else:
+            own, other = _SIM_ONLY_FIELDS, "sim"
+        for name, default in own.items():
+            value = getattr(self, name)
+            if value != default:
+                reason = (
+                    "HFO's step() always takes 3"
+                    if name == "post_terminal_noops"
+                    else f"it applies to backend {other!r} only"
+                )
+                raise ConfigError(
+                    f"'{name}' must stay {default!r} with backend {self.backend!r} ({reason}); "
+                    f"got {value!r}."
+                )
 
     @property
     def warmup_cycles(self) -> int:
@@ -376,6 +450,19 @@ class HfoEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):
         "is_parallelizable": True,
         "render_fps": 10,
     }
+
+    def __new__(cls, config: HfoConfig | None = None, *, render_mode: str | None = None) -> Any:
+        """``HfoEnv(config)`` with ``config.backend == "server"`` builds an ``HfoServerEnv``.
+
+        The registry's entry point (``eaa_cli.envs.hfo:HfoEnv``) and every ``HfoEnv(config)``
+        call thus reach the real-server adapter unchanged; that class has this one's interface
+        but is not a subclass, so Python does not run ``HfoEnv.__init__`` on it.
+        """
+        if cls is HfoEnv and isinstance(config, HfoConfig) and config.backend == "server":
+            from eaa_cli.envs.hfo_server import HfoServerEnv
+
+            return HfoServerEnv(config, render_mode=render_mode)
+        return super().__new__(cls)
 
     def __init__(self, config: HfoConfig | None = None, *, render_mode: str | None = None) -> None:
         config = HfoConfig() if config is None else config
