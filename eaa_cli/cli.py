@@ -230,6 +230,22 @@ def envs_render(
 
 
 # --- train-teacher --------------------------------------------------------------------------------
+def _env_settings(pairs: list[str]) -> dict[str, object]:
+    """``["port=6000", "backend=server"]`` -> ``{"port": 6000, "backend": "server"}``."""
+    settings: dict[str, object] = {}
+    for pair in pairs:
+        key, sep, raw = pair.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--env-set must be KEY=VALUE, e.g. --env-set port=6000; got {pair!r}")
+        try:
+            value: object = json.loads(raw)
+        except json.JSONDecodeError:
+            value = raw
+        settings[key.strip()] = value
+    return settings
+
+
+
 @app.command("train-teacher")
 @_user_errors
 def train_teacher_cmd(
@@ -271,14 +287,23 @@ def train_teacher_cmd(
             "--checkpoint-every", min=1, help="Episodes (COMA) / iterations (PPO) per checkpoint."
         ),
     ] = 500,
+    env_set: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--env-set",
+            help="KEY=VALUE env setting (repeatable; VALUE is JSON or a string), e.g. "
+            "--env-set backend=server --env-set port=6000 for a running HFO server.",
+        ),
+    ] = None,
     force: ForceOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
-    """Train a teacher from scratch (COMA team for USAR, PPO for Pacman) and store it.
+    """Train a teacher from scratch (COMA team for USAR, PPO for Pacman, SARSA for HFO) and store it.
 
     Examples: eaa train-teacher --env usar-4room --episodes 16000 --name teacher-4room ;
     eaa train-teacher --env usar-14room --episodes 40000 --eval-every 1000 --resume ;
-    eaa train-teacher --env pacman-classic --iterations 150 --name teacher-pacman
+    eaa train-teacher --env pacman-classic --iterations 150 --name teacher-pacman ;
+    eaa train-teacher --env hfo-2v2 --env-set backend=server --env-set port=6000
     """
     from eaa_cli.stages.train_teacher import TrainTeacherConfig, train_teacher
 
@@ -289,6 +314,7 @@ def train_teacher_cmd(
         seed=seed,
         eval_every=eval_every,
         eval_episodes=eval_episodes,
+        env_overrides=_env_settings(env_set or []),
         **{k: v for k, v in lengths.items() if v is not None},
     )
     unit = "iterations" if config.learner == "ppo" else "episodes"
@@ -591,6 +617,7 @@ class AdviseMethod(str, Enum):
     decay_reuse = "decay-reuse"
     reuse_budget = "reuse-budget"
     random = "random"
+    ltt = "ltt"
 
 
 class ReuseVariant(str, Enum):
@@ -620,10 +647,22 @@ def advise_cmd(
             "--method",
             help=(
                 "eaa: with explanations; aa: advice only; none; qchange, decay-reuse, "
-                "reuse-budget: advice memory (Zhu et al.); random: uniform actions."
+                "reuse-budget: advice memory (Zhu et al.); random: uniform actions; ltt: "
+                "Learn to Teach (a learned teacher policy, --ltt)."
             ),
         ),
     ] = AdviseMethod.eaa,
+    ltt: Annotated[
+        str | None,
+        typer.Option(
+            "--ltt",
+            help=(
+                "--method ltt: the LtT teacher (eaa train-ltt); default: train (or reuse) the "
+                "default one for this teacher."
+            ),
+            show_default=False,
+        ),
+    ] = None,
     reuse_variant: Annotated[
         ReuseVariant,
         typer.Option("--reuse-variant", help="Memory methods: the EAA code's rules, or Zhu's."),
@@ -679,7 +718,8 @@ def advise_cmd(
 
     Examples: eaa advise --teacher teacher-4room --tree tree-4room --heuristic mistake ;
     eaa advise --teacher teacher-4room --tree tree-4room --heuristic early --method aa --seed 1 ;
-    eaa advise --teacher teacher-4room --tree tree-4room --episodes 500 --budget 2000 --name demo
+    eaa advise --teacher teacher-4room --tree tree-4room --episodes 500 --budget 2000 --name demo ;
+    eaa advise --teacher teacher-4room --method ltt --ltt ltt-4room --seed 0
     """
     from eaa_cli.stages.advise import AdviseConfig, advise
 
@@ -699,6 +739,10 @@ def advise_cmd(
         seed=seed,
     )
     store = _store(ctx)
+    if method is AdviseMethod.ltt and ltt is None:  # the default LtT teacher of this teacher
+        from eaa_cli.stages.ltt import LttConfig
+
+        ltt = _trained_ltt(LttConfig(), teacher, store, as_json).id
     manifest = _advised_run(
         f"[bold]advise[/bold] {method.value}-{heuristic.value}",
         episodes,
@@ -708,6 +752,7 @@ def advise_cmd(
             teacher,
             tree,
             store,
+            ltt=ltt,
             name=name,
             force=force,
             command=["eaa", *sys.argv[1:]],
@@ -1508,6 +1553,152 @@ def sweep_cmd(
             console.print(f"missing: {_cells(n)} ({reason})", highlight=False)
     if not report.ok:
         raise typer.Exit(code=1)
+
+
+# --- ltt ------------------------------------------------------------------------------------------
+def _trained_ltt(
+    config,
+    teacher: str,
+    store,
+    as_json: bool,
+    *,
+    executor: str = "local",
+    jobs: int | None = None,
+    address: str | None = None,
+    name: str | None = None,
+    force: bool = False,
+):
+    """Train (or find in the store) the LtT teacher of ``config`` under a progress bar."""
+    from eaa_cli.stages.ltt import train_ltt
+
+    with _stage_progress(
+        "[bold]train-ltt[/bold] sessions",
+        "iteration {task.fields[it]}  G {task.fields[g]}  mean G {task.fields[mean]}",
+        as_json,
+    ) as bar:
+        task = bar.add_task("ltt", total=None, it="-", g="-", mean="-")
+
+        def on_progress(p) -> None:
+            fields = {"it": f"{p.iteration + 1}/{p.n_iterations}"}
+            if p.session_return is not None:
+                fields["g"] = f"{p.session_return:.3f}"
+            if p.mean_return is not None:
+                fields["mean"] = f"{p.mean_return:.3f}"
+            bar.update(task, completed=p.sessions_done, total=p.n_sessions, **fields)
+
+        return train_ltt(
+            config,
+            teacher,
+            store,
+            executor=executor,
+            jobs=jobs,
+            address=address,
+            name=name,
+            force=force,
+            command=["eaa", *sys.argv[1:]],
+            progress=on_progress,
+        )
+
+
+@app.command("train-ltt")
+@_user_errors
+def train_ltt_cmd(
+    ctx: typer.Context,
+    teacher: Annotated[str, typer.Option("--teacher", help="Teacher artefact id or name.")],
+    iterations: Annotated[
+        int | None,
+        typer.Option(
+            "--iterations", min=1, help="PGPE iterations J (default 4-room 6, 14-room 3)."
+        ),
+    ] = None,
+    perturbations: Annotated[
+        int, typer.Option("--perturbations", min=1, help="Perturbations m (2m sessions each).")
+    ] = 4,
+    session_episodes: Annotated[
+        int | None,
+        typer.Option(
+            "--session-episodes",
+            min=1,
+            help="Training episodes E between checkpoints (default 4-room 10, 14-room 40).",
+            show_default=False,
+        ),
+    ] = None,
+    checkpoints: Annotated[
+        int | None,
+        typer.Option(
+            "--checkpoints",
+            min=1,
+            help="Checkpoints H per session (default 4-room 200, 14-room 250).",
+            show_default=False,
+        ),
+    ] = None,
+    eval_episodes: Annotated[
+        int, typer.Option("--eval-episodes", min=1, help="Evaluation episodes K_e per checkpoint.")
+    ] = 20,
+    budget: Annotated[
+        int | None,
+        typer.Option(
+            "--budget",
+            min=0,
+            help="Advice budget B0 per session (default 4-room 10000, 14-room 30000).",
+            show_default=False,
+        ),
+    ] = None,
+    executor: Annotated[
+        SweepExecutor,
+        typer.Option("--executor", help="local process pool, or Ray core tasks."),
+    ] = SweepExecutor.local,
+    jobs: Annotated[
+        int | None,
+        typer.Option(
+            "--jobs",
+            min=1,
+            help="Sessions at once (default: all cores, at most 2m; Ray: the cluster's CPUs).",
+            show_default=False,
+        ),
+    ] = None,
+    address: Annotated[
+        str | None,
+        typer.Option("--address", help="Ray cluster address (default: a local instance)."),
+    ] = None,
+    seed: SeedOpt = 0,
+    name: NameOpt = None,
+    force: ForceOpt = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Train a Learn to Teach teacher: a learned advise/don't-advise policy (LtT-PGPE).
+
+    Each of the J iterations runs 2m student training sessions in parallel and updates θ; the
+    result (θ̄, I_ref, R_ref, the session log) advises with `eaa advise --method ltt --ltt ID`.
+
+    Examples: eaa train-ltt --teacher teacher-4room --jobs 2 --name ltt-4room ;
+    eaa train-ltt --teacher teacher-4room --iterations 1 --perturbations 1 --checkpoints 20 ;
+    eaa train-ltt --teacher teacher-14room --executor ray --address auto
+    """
+    from eaa_cli.stages.ltt import LttConfig
+
+    config = LttConfig(
+        iterations=iterations,
+        perturbations=perturbations,
+        session_episodes=session_episodes,
+        checkpoints=checkpoints,
+        eval_episodes=eval_episodes,
+        budget=budget,
+        seed=seed,
+    )
+    store = _store(ctx)
+    manifest = _trained_ltt(
+        config,
+        teacher,
+        store,
+        as_json,
+        executor=executor.value,
+        jobs=jobs,
+        address=address,
+        name=name,
+        force=force,
+    )
+    _render_manifest_summary(manifest, store, as_json, title="ltt")
 
 
 def _plot_figure(

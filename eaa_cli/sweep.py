@@ -4,21 +4,25 @@ A pipeline file (``pipelines/figN.toml``; the format is documented in ``pipeline
 declares a figure's panels. Each panel draws series of advised (``advise``) or transfer
 (``transfer``) runs, and the runs come from teacher and tree cells that several figures share
 (declared once, in ``shared.toml``); a ``transfer`` run of method ``continue`` reads a source
-``advise`` run, which is a cell of its own. Any value may depend on the scale
-(``{ paper = 16000, quick = 3000 }``); the scales are declared in ``scales.toml``.
+``advise`` run, which is a cell of its own, and an ``advise`` run of method ``ltt`` reads a
+Learn to Teach teacher (a ``train-ltt`` cell declared in ``[ltts.NAME]``). Any value may
+depend on the scale (``{ paper = 16000, quick = 3000 }``); the scales are declared in
+``scales.toml``.
 
 - :func:`load_pipeline` reads and validates a file (one-line errors naming file, key and fix);
-- :func:`plan` expands pipelines at one scale into cells (teachers → trees → advised runs →
-  transfer runs), computes every cell's artefact id up front (the same function of config and
-  input ids the store uses; for transfer runs the stage's own ``transfer_store_config``), and
+- :func:`plan` expands pipelines at one scale into cells (teachers → trees and LtT teachers →
+  advised runs → transfer runs), computes every cell's artefact id up front (the same function
+  of config and input ids the store uses; for transfer runs the stage's own
+  ``transfer_store_config``, for LtT teachers ``ltt_store_config``), and
   marks each cell finished, to do, missing (its env, method or stage does not exist yet: "needs
   #9") or invalid (a bad value; the cells that depend on it are blocked);
 - :func:`estimate` prices the cells still to build from the measured wall time of comparable
   finished cells in the store (else from :data:`RATES`, measured on the 2-core reference machine);
 - :func:`run_plan` builds the cells to do: in this process (``jobs=1``), on a local
-  ``ProcessPoolExecutor`` (spawned workers) or as Ray core tasks (``num_cpus=1`` each). Every
-  stage pins BLAS and torch to one thread, so ids and bytes are the same under every executor.
-  A failed cell is reported and the others go on; its dependents are skipped.
+  ``ProcessPoolExecutor`` (spawned workers) or as Ray core tasks (``num_cpus=1`` each), through
+  the executors of :mod:`eaa_cli.stages.executors` (shared with Learn to Teach). Every stage
+  pins BLAS and torch to one thread, so ids and bytes are the same under every executor. A failed
+  cell is reported and the others go on; its dependents are skipped.
 
 Reads: pipeline and scale files, manifests. Writes: artefacts (only through the stages) and the
 aliases ``<scale>-<kind>-<name>...`` of the cells it builds.
@@ -26,12 +30,10 @@ aliases ``<scale>-<kind>-<name>...`` of the cells it builds.
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import dataclasses
 import difflib
 import hashlib
 import logging
-import multiprocessing
 import os
 import socket
 import time
@@ -51,6 +53,7 @@ from eaa_cli.errors import (
     UnknownNameError,
 )
 from eaa_cli.registry import Registry
+from eaa_cli.stages.executors import WorkerDied, make_executor
 from eaa_cli.store import ArtifactStore, Manifest, artifact_id, canonical_json
 
 try:  # Python >= 3.11; on 3.10 the tomli backport reads the same files
@@ -149,12 +152,20 @@ def _transfer_cls() -> type:
     return TransferConfig
 
 
+def _ltt_cls() -> type:
+    from eaa_cli.stages.ltt import LttConfig
+
+    return LttConfig
+
+
 STAGES: Registry[StageSpec] = Registry("stage")
 """The stages a cell can run. A stage that is not here makes its cells "missing" when they say
 what they need (``needs = "#N ..."``), else invalid."""
 STAGES.register("train-teacher", StageSpec("train-teacher", "teacher", _train_teacher_cls, ()))
 STAGES.register("distill", StageSpec("distill", "tree", _distill_cls, ("teacher",)))
-STAGES.register("advise", StageSpec("advise", "run", _advise_cls, ("teacher", "tree?")))
+# method ltt also reads its Learn to Teach teacher, last
+STAGES.register("advise", StageSpec("advise", "run", _advise_cls, ("teacher", "tree?", "ltt?")))
+STAGES.register("train-ltt", StageSpec("train-ltt", "ltt", _ltt_cls, ("teacher",)))
 # method continue reads one source run (an EAA advise run) instead of a teacher and a tree
 STAGES.register("transfer", StageSpec("transfer", "run", _transfer_cls, ("teacher", "tree?")))
 _TREELESS_TRANSFER = ("scratch", "nn-transfer", "nn-pretrain")
@@ -183,6 +194,10 @@ RATES: dict[tuple[str, str], float] = {
     ("transfer", "usar-4room-rubble3"): 195.0,  # as advise on the 4-room layout
     ("transfer", "usar-4room"): 195.0,
     ("transfer", "usar-4room-norubble"): 195.0,
+    # Learn to Teach: training + evaluation episodes of its sessions (upper bound: no session
+    # stops early); as advise, a little slower for the teacher's forward pass at every step
+    ("train-ltt", "usar-4room"): 195.0,
+    ("train-ltt", "usar-14room"): 60.0,
 }
 _DEFAULT_RATE = 50.0
 
@@ -293,12 +308,13 @@ _FIGURE_KEYS = {
 }
 _TEACHER_KEYS = {"needs"}
 _TREE_KEYS = {"teacher", "needs"}
+_LTT_KEYS = {"teacher", "needs"}
 _SOURCE_KEYS = {"source", "source_episodes"}
 """transfer, method continue: the source EAA run's advise settings, and its episodes"""
-_STUDENT_KEYS = {"teacher", "tree", "seeds", "needs", "stage"} | _SOURCE_KEYS
+_STUDENT_KEYS = {"teacher", "tree", "ltt", "seeds", "needs", "stage"} | _SOURCE_KEYS
 _PANEL_KEYS = {"title", "students", "per_heuristic", "series", "needs"}
 _SERIES_KEYS = {"label", "method", "heuristic", "heuristics", "aggregate", "needs", "stage"}
-_SERIES_KEYS |= {"teacher", "tree", "seeds"} | _SOURCE_KEYS
+_SERIES_KEYS |= {"teacher", "tree", "ltt", "seeds"} | _SOURCE_KEYS
 _CURVES = ("deployed", "policy")
 _AGGREGATES = ("median",)
 
@@ -307,8 +323,8 @@ _AGGREGATES = ("median",)
 class Pipeline:
     """A loaded, validated pipeline file (values may still be scale tables).
 
-    ``teachers``, ``trees`` and ``students`` hold the declarations of this file and of the files
-    it includes; ``panels`` are this file's. Scale tables are resolved by :func:`plan`.
+    ``teachers``, ``trees``, ``ltts`` and ``students`` hold the declarations of this file and of
+    the files it includes; ``panels`` are this file's. Scale tables are resolved by :func:`plan`.
     """
 
     path: Path
@@ -323,6 +339,8 @@ class Pipeline:
     panels: tuple[dict[str, Any], ...]
     origins: dict[tuple[str, str], Path] = field(default_factory=dict)
     """(table, name) -> the file that declared it"""
+    ltts: dict[str, dict[str, Any]] = field(default_factory=dict)
+    """the ``[ltts.NAME]`` Learn to Teach teachers (``train-ltt`` cells)"""
 
     @property
     def id(self) -> str:
@@ -459,9 +477,10 @@ def load_pipeline(path: str | os.PathLike) -> Pipeline:
     doc = _read_toml(path)
     teachers: dict[str, dict[str, Any]] = {}
     trees: dict[str, dict[str, Any]] = {}
+    ltts: dict[str, dict[str, Any]] = {}
     students: dict[str, dict[str, Any]] = {}
     origins: dict[tuple[str, str], Path] = {}
-    top = {"schema", "include", "figure", "teachers", "trees", "students", "panels"}
+    top = {"schema", "include", "figure", "teachers", "trees", "ltts", "students", "panels"}
 
     def absorb(source: Path, body: dict[str, Any], seen: tuple[Path, ...]) -> None:
         for key in body:
@@ -480,7 +499,12 @@ def load_pipeline(path: str | os.PathLike) -> Pipeline:
             if inc.resolve() in [s.resolve() for s in seen]:
                 raise ConfigError(f"{source}: include {name!r} is circular; remove it")
             absorb(inc, _read_toml(inc), (*seen, inc))
-        for table, store in (("teachers", teachers), ("trees", trees), ("students", students)):
+        for table, store in (
+            ("teachers", teachers),
+            ("trees", trees),
+            ("ltts", ltts),
+            ("students", students),
+        ):
             decls = body.get(table, {})
             if not isinstance(decls, dict):
                 raise ConfigError(f"{source}: [{table}] must be a table of named tables")
@@ -509,6 +533,11 @@ def load_pipeline(path: str | os.PathLike) -> Pipeline:
         _check_keys(decl, where, _TREE_KEYS, "distill")
         _check_ref(decl.get("teacher"), f"{where} teacher", teachers, "teachers")
         _check_scale_keys(decl, where, scales)
+    for name, decl in ltts.items():
+        where = f"{origins[('ltts', name)]}: [ltts.{name}]"
+        _check_keys(decl, where, _LTT_KEYS, "train-ltt")
+        _check_ref(decl.get("teacher"), f"{where} teacher", teachers, "teachers")
+        _check_scale_keys(decl, where, scales)
     for name, decl in students.items():
         where = f"{origins[('students', name)]}: [students.{name}]"
         stage = decl.get("stage", "advise")
@@ -516,6 +545,8 @@ def load_pipeline(path: str | os.PathLike) -> Pipeline:
         _check_ref(decl.get("teacher"), f"{where} teacher", teachers, "teachers")
         if "tree" in decl:
             _check_ref(decl["tree"], f"{where} tree", trees, "trees")
+        if "ltt" in decl:
+            _check_ref(decl["ltt"], f"{where} ltt", ltts, "ltts")
         if "seeds" in decl:
             _check_seeds(decl["seeds"], f"{where} seeds", scales)
         _check_source(decl, where, stage)
@@ -575,6 +606,8 @@ def load_pipeline(path: str | os.PathLike) -> Pipeline:
                 _check_ref(s["teacher"], f"{swhere} teacher", teachers, "teachers")
             if "tree" in s:
                 _check_ref(s["tree"], f"{swhere} tree", trees, "trees")
+            if "ltt" in s:
+                _check_ref(s["ltt"], f"{swhere} ltt", ltts, "ltts")
             if "seeds" in s:
                 _check_seeds(s["seeds"], f"{swhere} seeds", scales)
             _check_source(s, swhere, stage)
@@ -604,6 +637,7 @@ def load_pipeline(path: str | os.PathLike) -> Pipeline:
         students=students,
         panels=tuple(panels),
         origins=origins,
+        ltts=ltts,
     )
 
 
@@ -648,6 +682,9 @@ class Cell:
     """what the pipeline says the cell needs when it cannot be built yet (e.g. "#9 ...")"""
     alias: str | None = None
     """the store alias the sweep gives its artefact"""
+    unbuildable: str | None = None
+    """why the declaration cannot become a cell as written (e.g. method ltt without an LtT
+    teacher); it is then missing (with ``needs``) or invalid"""
 
     @property
     def kind(self) -> str:
@@ -794,6 +831,22 @@ class _Expander:
         )
         return self.add(cell, figure)
 
+    def ltt(self, pipe: Pipeline, name: str, figure: str) -> str:
+        decl = _at_scale(pipe.ltts[name], self.scale, pipe.scales)
+        config, meta = _split(decl, _LTT_KEYS)
+        teacher_key = self.teacher(pipe, decl["teacher"], figure)
+        key = _cell_key("train-ltt", config, (teacher_key,))
+        cell = Cell(
+            key=key,
+            name=f"ltt {name}",
+            stage="train-ltt",
+            config=config,
+            deps=(teacher_key,),
+            needs=meta.get("needs"),
+            alias=f"{self.scale}-ltt-{name}",
+        )
+        return self.add(cell, figure)
+
     def series(
         self,
         pipe: Pipeline,
@@ -811,6 +864,7 @@ class _Expander:
         stage = s.get("stage", preset.get("stage", "advise"))
         teacher = s.get("teacher", preset.get("teacher"))
         tree = s.get("tree", preset.get("tree"))
+        ltt = s.get("ltt", preset.get("ltt"))
         seeds = _seeds(s.get("seeds", preset.get("seeds", 1)))
         base, _ = _split(preset, _STUDENT_KEYS)
         own, _ = _split(s, _SERIES_KEYS)
@@ -836,6 +890,15 @@ class _Expander:
             deps.append(self.teacher(pipe, teacher, figure))
         if tree is not None and not (stage == "transfer" and run_method in _TREELESS_TRANSFER):
             deps.append(self.tree(pipe, tree, figure))
+        learned = stage == "advise" and run_method == "ltt"
+        unbuildable = None
+        if learned and ltt is not None:  # the run's last input: its LtT teacher
+            deps.append(self.ltt(pipe, ltt, figure))
+        elif learned:
+            unbuildable = (
+                "method 'ltt' reads a Learn to Teach teacher; add ltt = \"NAME\" (an [ltts] "
+                "name) to the series or its students"
+            )
         tag = canonical_json(own) if own else ""
         who = preset_name or teacher or ""
         for h in heuristics:
@@ -886,6 +949,7 @@ class _Expander:
                     deps=tuple(cell_deps),
                     needs=merged_needs,
                     alias=alias if stage in STAGES else None,
+                    unbuildable=unbuildable,
                 )
                 keys.append(self.add(cell, figure))
             cells[h or ""] = tuple(keys)
@@ -1052,6 +1116,10 @@ def _stage_doc(stage: str, config: Any, upstream: Sequence[Any], teacher: Any) -
             "env": teacher.env,
             "settings": dataclasses.asdict(config.settings(family)),
         }
+    if stage == "train-ltt":
+        from eaa_cli.stages.ltt import ltt_store_config
+
+        return ltt_store_config(config, teacher.env, env)
     if stage == "transfer":
         from eaa_cli.advising.reflection import check_compatible
         from eaa_cli.stages.transfer import transfer_store_config
@@ -1078,6 +1146,8 @@ def _unavailable(cell: Cell) -> str | None:
 
     if cell.stage not in STAGES:
         return STAGES.unknown_message(cell.stage)
+    if cell.unbuildable is not None:
+        return cell.unbuildable
     if cell.stage == "train-teacher":
         env_id = cell.config.get("env")
         if env_id not in ENVS:
@@ -1136,7 +1206,8 @@ def plan(
     loaded = [p if isinstance(p, Pipeline) else load_pipeline(p) for p in pipelines]
     expander = _Expander(scale)
     figures = [_expand(p, scale, expander) for p in loaded]
-    rank = {"train-teacher": 0, "distill": 1, "advise": 2}  # transfer reads advise runs
+    # advise runs read trees and LtT teachers; transfer runs read advise runs
+    rank = {"train-teacher": 0, "distill": 1, "train-ltt": 1, "advise": 2}
     order = sorted(expander.cells.values(), key=lambda c: rank.get(c.stage, 3))
     planned: dict[str, PlannedCell] = {}
     configs: dict[str, Any] = {}
@@ -1208,6 +1279,12 @@ def _work_units(stage: str, doc: Mapping[str, Any]) -> float:
         played = v.get("n_iterations", 15) * v.get("n_rollouts", 100)
         played += v.get("n_teacher_episodes", 100) + v.get("n_heldout_episodes", 100)
         return float(played + 2 * doc.get("eval_episodes", 300))
+    if stage == "train-ltt":  # at most: no session converges early
+        s = doc["settings"]
+        per_session = s["session_episodes"] * s["checkpoints"]
+        per_session += (s["checkpoints"] + 1) * doc["eval_episodes"]
+        n_sessions = 2 * doc["perturbations"] * s["iterations"]
+        return float(n_sessions * per_session + doc["reference_episodes"])
     if stage in ("advise", "transfer"):
         s = doc["settings"]
         n_points = s["episodes"] // max(1, s["eval_every"]) + 1
@@ -1354,17 +1431,6 @@ class CellOutcome:
     host: str | None = None
 
 
-def _pin_threads() -> None:
-    """Worker initialiser: one BLAS and one torch thread (the stages pin again per call)."""
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ[var] = "1"
-    import torch
-    from threadpoolctl import threadpool_limits
-
-    torch.set_num_threads(1)
-    threadpool_limits(limits=1)
-
-
 def run_cell(task: CellTask) -> CellOutcome:
     """Build one cell into the store at ``task.store_root`` (a worker's entry point).
 
@@ -1400,8 +1466,15 @@ def run_cell(task: CellTask) -> CellOutcome:
         elif task.stage == "advise":
             from eaa_cli.stages.advise import advise
 
-            tree = task.inputs[1] if len(task.inputs) > 1 else None
-            manifest = advise(config, task.inputs[0], tree, store, command=command)
+            ltt = task.inputs[-1] if config.method == "ltt" else None
+            trees = task.inputs[1 : len(task.inputs) - (ltt is not None)]
+            tree = trees[0] if trees else None
+            manifest = advise(config, task.inputs[0], tree, store, ltt=ltt, command=command)
+        elif task.stage == "train-ltt":
+            from eaa_cli.stages.ltt import train_ltt
+
+            # the cell is one CPU of the sweep: its sessions run one after the other in it
+            manifest = train_ltt(config, task.inputs[0], store, jobs=1, command=command)
         elif task.stage == "transfer":
             from eaa_cli.stages.transfer import transfer
 
@@ -1443,114 +1516,36 @@ def run_cell(task: CellTask) -> CellOutcome:
     )
 
 
-class _Serial:
-    """Runs each cell in this process when the sweep waits for it."""
+class _Cells:
+    """Adapts an executor (:mod:`eaa_cli.stages.executors`) to cells: tasks in, outcomes out."""
 
-    capacity = 1
-
-    def __init__(self) -> None:
-        self._queue: list[CellTask] = []
+    def __init__(self, pool: Any) -> None:
+        self._pool = pool
+        self.capacity = pool.capacity
+        self._tasks: dict[str, CellTask] = {}
 
     def submit(self, task: CellTask) -> str:
-        self._queue.append(task)
+        self._tasks[task.key] = task
+        self._pool.submit(task.key, task)
         return task.key
 
     def wait(self) -> list[CellOutcome]:
-        return [run_cell(self._queue.pop(0))]
-
-    def close(self) -> None:
-        self._queue.clear()
-
-
-class _Pool:
-    """A spawned process pool, one BLAS/torch thread per worker."""
-
-    def __init__(self, jobs: int) -> None:
-        self.capacity = jobs
-        self._pool = cf.ProcessPoolExecutor(
-            max_workers=jobs,
-            mp_context=multiprocessing.get_context("spawn"),
-            initializer=_pin_threads,
-        )
-        self._futures: dict[cf.Future, CellTask] = {}
-
-    def submit(self, task: CellTask) -> str:
-        self._futures[self._pool.submit(run_cell, task)] = task
-        return task.key
-
-    def wait(self) -> list[CellOutcome]:
-        done, _ = cf.wait(list(self._futures), return_when=cf.FIRST_COMPLETED)
         out = []
-        for future in done:
-            task = self._futures.pop(future)
-            try:
-                out.append(future.result())
-            except Exception as exc:  # the worker died (killed, out of memory)
-                out.append(CellOutcome(task.key, task.name, "failed", error=_died(exc)))
+        for key, result in self._pool.wait():
+            task = self._tasks.pop(key)
+            if isinstance(result, BaseException):  # the worker died (killed, out of memory)
+                error = str(result) if isinstance(result, WorkerDied) else _died(result)
+                out.append(CellOutcome(task.key, task.name, "failed", error=error))
+            else:
+                out.append(result)
         return out
 
     def close(self) -> None:
-        self._pool.shutdown(wait=True, cancel_futures=True)
+        self._pool.close()
 
 
 def _died(exc: BaseException) -> str:
     return f"the worker process died ({type(exc).__name__}: {exc})"
-
-
-class _Ray:
-    """Ray core tasks, ``num_cpus=1`` each, on a local instance or the cluster at ``address``."""
-
-    def __init__(self, jobs: int | None, address: str | None) -> None:
-        try:
-            import ray
-        except ImportError:
-            raise DependencyMissingError(
-                "Ray is not installed; install the [ray] extra (`pip install -e '.[ray]'`) or use "
-                "--executor local"
-            ) from None
-        self._ray = ray
-        self._started = not ray.is_initialized()
-        if self._started:
-            kwargs: dict[str, Any] = {
-                "include_dashboard": False,
-                "logging_level": logging.WARNING,
-                "configure_logging": True,
-            }
-            if address is None:
-                kwargs["num_cpus"] = jobs or os.cpu_count() or 1
-            try:
-                ray.init(address=address, **kwargs)
-            except ConnectionError as exc:
-                raise EaaError(
-                    f"cannot reach the Ray cluster at {address!r} ({exc}); start it with "
-                    "`ray start --head` or check --address"
-                ) from None
-        cpus = int(ray.cluster_resources().get("CPU", 1))
-        self.capacity = max(1, jobs or cpus)
-        self._remote = ray.remote(num_cpus=1, max_retries=0)(run_cell)
-        self._refs: dict[Any, CellTask] = {}
-
-    def submit(self, task: CellTask) -> str:
-        self._refs[self._remote.remote(task)] = task
-        return task.key
-
-    def wait(self) -> list[CellOutcome]:
-        done, _ = self._ray.wait(list(self._refs), num_returns=1)
-        out = []
-        for ref in done:
-            task = self._refs.pop(ref)
-            try:
-                out.append(self._ray.get(ref))
-            except Exception as exc:  # worker crash, node lost
-                out.append(CellOutcome(task.key, task.name, "failed", error=_died(exc)))
-        return out
-
-    def close(self) -> None:
-        for ref in self._refs:
-            self._ray.cancel(ref, force=True)
-        self._refs.clear()
-        if self._started:
-            self._ray.shutdown()
 
 
 @dataclass(frozen=True)
@@ -1631,12 +1626,9 @@ def run_plan(
     if plan_.by_status("todo")[0].estimate_s is None:
         estimate(plan_, store, jobs=jobs or 1)
 
-    pool: _Serial | _Pool | _Ray
-    if executor == "ray":
-        pool = _Ray(jobs, address)
-    else:
-        n = jobs or len(os.sched_getaffinity(0))
-        pool = _Serial() if n == 1 else _Pool(min(n, len(todo)))
+    pool = _Cells(
+        make_executor(run_cell, executor=executor, jobs=jobs, address=address, n_tasks=len(todo))
+    )
     running: dict[str, str] = {}
     waiting = dict(todo)
     n_failed = n_skipped = 0

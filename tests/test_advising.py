@@ -146,6 +146,7 @@ def test_methods_registry() -> None:
         "aa",
         "decay-reuse",
         "eaa",
+        "ltt",
         "none",
         "qchange",
         "random",

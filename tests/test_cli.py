@@ -241,3 +241,26 @@ def test_real_subprocess(tmp_path) -> None:
     assert bad.stderr.strip() == (
         f"error: no artefact 'zzzz' in {tmp_path}; list them with `eaa artifacts list`"
     )
+
+
+def test_env_set_reaches_the_env_and_the_id(tmp_path: Path) -> None:
+    result = invoke(tmp_path, "train-teacher", *TINY, "--env-set", "episode_limit=20", "--json")
+    assert result.exit_code == 0, result.output
+    manifest = json.loads(result.stdout)
+    assert manifest["config"]["env_overrides"] == {"episode_limit": 20}
+    plain = json.loads(invoke(tmp_path, "train-teacher", *TINY, "--json").stdout)
+    assert plain["id"] != manifest["id"]
+
+
+@pytest.mark.parametrize(
+    ("value", "message"),
+    [
+        ("episode_limit", "error: --env-set must be KEY=VALUE, e.g. --env-set port=6000; got"),
+        ("rooms=3", "error: unknown option 'rooms' for env 'usar-4room-norubble'. Valid: layout"),
+    ],
+)
+def test_env_set_bad_input_is_one_line(tmp_path: Path, value: str, message: str) -> None:
+    result = invoke(tmp_path, "train-teacher", *TINY, "--env-set", value)
+    assert result.exit_code == 1
+    assert result.output.startswith(message) and result.output.count("\n") == 1
+    assert not [p for p in tmp_path.rglob("*") if p.is_file() and ".locks" not in p.parts]

@@ -17,7 +17,8 @@ every step with those executed actions. The learner records the episode through 
 ``online_recorder``: COMA keeps the episode for one update at its end (``EpisodeResult.batch``),
 PPO fills its rollout buffer and updates whenever the buffer is full. Methods (:data:`METHODS`):
 ``eaa`` (with the internal model), ``aa`` (plain action advising: same heuristics and budget, no
-explanation, no memory; spec §7.1) and ``none`` (no teacher).
+explanation, no memory; spec §7.1), ``ltt`` (the same step as ``aa``, with the learned Learn to
+Teach policy as the teacher's heuristic) and ``none`` (no teacher).
 
 Evaluation (:func:`run_eval_episode`) is clean and greedy, with no teacher and no budget: the
 *deployed* student (internal model, else its policy) or the *policy* alone. ``legacy`` evaluation
@@ -90,7 +91,8 @@ METHODS: Registry[Method] = Registry("method")
 """``eaa`` (advice + explanations + internal model), ``aa`` (advice only), ``none`` (no
 teacher), the memory-based reuse baselines ``qchange``, ``decay-reuse``, ``reuse-budget`` (advice
 asked with a fixed probability and remembered per exact observation) and ``random`` (uniform
-random actions)."""
+random actions) and ``ltt`` (Learn to Teach: advice only, when a learned teacher policy says
+so; :mod:`eaa_cli.advising.ltt`)."""
 METHODS.register("eaa", Method("eaa", uses_teacher=True, uses_memory=True))
 METHODS.register("aa", Method("aa", uses_teacher=True, uses_memory=False))
 METHODS.register("none", Method("none", uses_teacher=False, uses_memory=False))
@@ -100,6 +102,8 @@ del _rule
 METHODS.register(
     "random", Method("random", uses_teacher=False, uses_memory=False, random_actions=True)
 )
+# Learn to Teach: advice only, as aa; a learned policy (advising.ltt) decides when to advise
+METHODS.register("ltt", Method("ltt", uses_teacher=True, uses_memory=False))
 
 
 @dataclass(frozen=True, kw_only=True)

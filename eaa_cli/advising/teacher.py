@@ -13,7 +13,9 @@ explanation only when it is confident:
 
 Otherwise the advice is the action only. Two modes: ``network`` (the network picks the action,
 I(s) from its logits; the original's ``1-dt+nn``) and ``tree`` (tree-only: the tree picks the
-action, I(s) from the student's own logits; the original's ``3-dt``).
+action, I(s) from the student's own logits; the original's ``3-dt``). A heuristic with
+``uses_context`` (the learned Learn to Teach policy, :mod:`eaa_cli.advising.ltt`) is asked through
+``fires_in_context`` and also sees the student's logit range and the budget left.
 
 Reads and writes nothing (the stage loads the teacher and the tree).
 """
@@ -120,6 +122,10 @@ class Teacher:
         self._actions: NDArray[np.int64] | None = None
         self._importance: NDArray[np.float64] | None = None
         self._tree_actions: NDArray[np.int64] | None = None
+        # a heuristic with ``uses_context`` (the learned LtT teacher, advising.ltt) also sees the
+        # student's logit range and the budget left at each decision
+        self._context = bool(getattr(heuristic, "uses_context", False))
+        self._student_importance: NDArray[np.float64] | None = None
 
     @property
     def budget(self) -> int:
@@ -187,6 +193,9 @@ class Teacher:
             assert student_logits is not None, "tree-only mode takes I(s) from the student"
             self._actions = self._tree_actions
             self._importance = importance(student_logits, masks)
+        if self._context:
+            assert student_logits is not None, "a context heuristic needs the student's logits"
+            self._student_importance = importance(student_logits, masks)
         return self._actions, self._importance
 
     def record(self, executed: NDArray[np.int64]) -> None:
@@ -212,7 +221,19 @@ class Teacher:
         assert self._actions is not None, "call observe() before advise()"
         action = int(self._actions[agent_idx])
         imp = float(self._importance[agent_idx])
-        if not self.heuristic.fires(agent_idx, imp, action, int(student_action)):
+        if self._context:
+            assert self._student_importance is not None, "call observe() before advise()"
+            fires = self.heuristic.fires_in_context(  # type: ignore[attr-defined]
+                agent_idx,
+                imp,
+                action,
+                int(student_action),
+                student_importance=float(self._student_importance[agent_idx]),
+                budget_left=self._pools[pool],
+            )
+        else:
+            fires = self.heuristic.fires(agent_idx, imp, action, int(student_action))
+        if not fires:
             return None
         if training:
             self._pools[pool] -= 1

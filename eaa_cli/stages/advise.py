@@ -1,8 +1,9 @@
 """Stage ``advise``: train a student with a teacher that advises (EAA, AA) or without (none).
 
 Reads: a ``teacher`` artefact and (for EAA, or a tree-only teacher) a ``tree`` artefact distilled
-from it; both are hash-checked by the store before they are loaded. Writes (kind ``run``, inputs
-``[teacher id, tree id]``):
+from it, and for method ``ltt`` an ``ltt`` artefact (the Learn to Teach policy trained for that
+teacher, ``stages.ltt``); all are hash-checked by the store before they are loaded. Writes (kind
+``run``, inputs ``[teacher id, tree id]``, with the ltt id last for method ``ltt``):
 
 - ``curves.json``: one point per evaluation (training episode, deployed and policy greedy eval
   returns, the legacy-protocol return with ``legacy_eval``, mean training return since the last
@@ -48,6 +49,7 @@ from eaa_cli.advising.heuristics import (
     default_threshold,
     make_heuristic,
 )
+from eaa_cli.advising.ltt import LTT_METHOD, SESSION_SEED_BASE, LttHeuristic
 from eaa_cli.advising.reflection import FeatureShift, Reflection
 from eaa_cli.advising.reuse import REUSE_VARIANTS, ReuseMemory, default_reuse_config
 from eaa_cli.advising.student import (
@@ -134,7 +136,9 @@ class AdviseConfig:
     heuristic: str = "mistake"
     """advising heuristic: early, alternative, importance or mistake (paper §IV)"""
     method: str = "eaa"
-    """eaa (advice + explanations + internal model), aa (advice only) or none (no teacher)"""
+    """eaa (advice + explanations + internal model), aa (advice only), none (no teacher), the
+    memory-based qchange / decay-reuse / reuse-budget, random, or ltt (Learn to Teach: advice
+    when a learned policy says so; the LtT teacher is an input)"""
     episodes: int | None = None
     """training episodes; None = the paper's per env family (4-room 5,000, 14-room 16,000)"""
     budget: int | None = None
@@ -214,12 +218,18 @@ class AdviseConfig:
                 "--reuse-variant eaa (the EAA code's logit rule) with method qchange"
             )
         method = METHODS.get(self.method)
-        if (method.reuse_rule or method.random_actions) and (
+        learned = self.method == LTT_METHOD
+        if (method.reuse_rule or method.random_actions or learned) and (
             self.legacy_eval or self.teacher_mode != "network"
         ):
             raise ConfigError(
                 f"method {self.method!r} takes the teacher network's action and the clean "
                 f"evaluation; drop --legacy-eval / --teacher-mode tree"
+            )
+        if learned and self.seed >= SESSION_SEED_BASE:
+            raise ConfigError(
+                f"'seed' must be an int < 2**31 for method 'ltt' (larger seeds are its training "
+                f"sessions'); got {self.seed!r}."
             )
         # the sub-configs validate the rest
         self.heuristic_config()
@@ -236,7 +246,7 @@ class AdviseConfig:
         method = METHODS.get(self.method)
         if method.reuse_rule is None:
             doc.pop("reuse_variant")  # only memory-based runs have one (older ids unchanged)
-        if method.reuse_rule is not None or method.random_actions:
+        if method.reuse_rule is not None or method.random_actions or self.method == LTT_METHOD:
             doc["heuristic"] = None  # these ask (or act) by their own rule, not a heuristic
         return doc
 
@@ -375,6 +385,7 @@ def advise(
     tree: str | None,
     store: ArtifactStore,
     *,
+    ltt: str | None = None,
     name: str | None = None,
     force: bool = False,
     command: list[str] | None = None,
@@ -383,14 +394,16 @@ def advise(
     """Run the advised training of ``config`` and return the ``run`` artefact's manifest.
 
     ``teacher`` and ``tree`` are ids, prefixes or aliases (``tree`` may be None for ``aa`` with the
-    network teacher and for ``none``). A finished artefact with the same id is returned as is
-    unless ``force``.
+    network teacher and for ``none``). Method ``ltt`` needs ``ltt``, a Learn to Teach teacher
+    trained for ``teacher`` (``stages.ltt.train_ltt``); it is the run's last input. A finished
+    artefact with the same id is returned as is unless ``force``.
 
     Raises
     ------
     ArtifactNotFoundError, WrongArtifactKindError : an input is unknown or of the wrong kind.
     CorruptArtifactError : an input's payloads do not match its manifest.
-    ConfigError : the tree does not belong to the teacher's env or teacher, or is missing.
+    ConfigError : the tree does not belong to the teacher's env or teacher, or is missing; the
+        LtT teacher is missing, was trained for another teacher, or is given to another method.
 
     Examples
     --------
@@ -403,6 +416,7 @@ def advise(
     loaded = load_teacher(store, teacher)
     loaded_tree = load_tree(store, tree) if tree is not None else None
     _check_inputs(config, loaded, loaded_tree)
+    loaded_ltt = _load_ltt_input(config, loaded, ltt, store)
     if default_learner(loaded.env_id) not in ADVISED_LEARNERS:
         raise ConfigError(
             f"advising a {default_learner(loaded.env_id)} student ({loaded.env_id}) is not built "
@@ -413,6 +427,8 @@ def advise(
     settings = config.settings(family)
     student_learner = default_learner(loaded.env_id)
     inputs = [loaded.manifest.id] + ([loaded_tree.manifest.id] if loaded_tree else [])
+    if loaded_ltt is not None:
+        inputs.append(loaded_ltt.manifest.id)
     with store.build(
         kind="run",
         stage="advise",
@@ -429,7 +445,9 @@ def advise(
         if build.reused:
             logger.info("run %s already built; reusing it", build.id)
         else:
-            build.metrics = _run(config, settings, loaded, loaded_tree, env, build, store, progress)
+            build.metrics = _run(
+                config, settings, loaded, loaded_tree, env, build, store, progress, ltt=loaded_ltt
+            )
             build.wall_time_s = time.perf_counter() - started
     manifest = build.manifest
     assert manifest is not None
@@ -437,6 +455,35 @@ def advise(
         store.set_name(name, manifest.id)
         manifest = store.resolve(manifest.id)
     return manifest
+
+
+def _load_ltt_input(
+    config: AdviseConfig, teacher: LoadedTeacher, ltt: str | None, store: ArtifactStore
+) -> Any:
+    """The LtT teacher of a method-``ltt`` run (None for the other methods), checked."""
+    t_id = teacher.manifest.id
+    if config.method != LTT_METHOD:
+        if ltt is not None:
+            raise ConfigError(
+                f"--ltt applies to --method ltt only; drop it or pass --method ltt (got method "
+                f"{config.method!r})"
+            )
+        return None
+    if ltt is None:
+        raise ConfigError(
+            f"method 'ltt' needs a Learn to Teach teacher; pass --ltt (train one with "
+            f"`eaa train-ltt --teacher {t_id}`)"
+        )
+    from eaa_cli.stages.ltt import load_ltt  # stages.ltt builds on this module
+
+    loaded = load_ltt(store, ltt)
+    if loaded.teacher_id != t_id:
+        raise ConfigError(
+            f"LtT teacher {loaded.manifest.id} was trained for teacher {loaded.teacher_id} "
+            f"({loaded.env_id}), not for {t_id} ({teacher.env_id}); pass an LtT teacher of this "
+            f"one (`eaa train-ltt --teacher {t_id}`)"
+        )
+    return loaded
 
 
 def _evaluate(
@@ -479,6 +526,7 @@ def _run(
     store: ArtifactStore,
     progress: Callable[[AdviseProgress], None] | None,
     plan: RunPlan | None = None,
+    ltt: Any = None,
 ) -> dict[str, Any]:
     plan = plan or RunPlan()
     method = plan.method or METHODS.get(config.method)
@@ -499,13 +547,17 @@ def _run(
         learner.resume_schedule(plan.init_episodes)
     per_episode_update = learner_config is config.coma
     teacher: Teacher | None = None
+    learned: LttHeuristic | None = None  # method ltt: the learned teacher policy (θ̄)
     if method.uses_teacher:
-        heuristic = make_heuristic(
-            # memory-based methods ask by their own coin; the teacher then always advises
-            "early" if method.reuse_rule else config.heuristic,
-            config.heuristic_config(settings.family),
-            n_agents=n_agents,
-        )
+        if ltt is not None:
+            learned = heuristic = ltt.heuristic(settings.budget)
+        else:
+            heuristic = make_heuristic(
+                # memory-based methods ask by their own coin; the teacher then always advises
+                "early" if method.reuse_rule else config.heuristic,
+                config.heuristic_config(settings.family),
+                n_agents=n_agents,
+            )
         teacher = Teacher(
             network=loaded.learner if config.teacher_mode == "network" else None,
             tree=policy,
@@ -616,6 +668,8 @@ def _run(
             curve.append(point)
             since_eval.clear()
             writer.flush()
+            if learned is not None:  # ρ: the learned teacher sees the latest evaluation
+                learned.observe_eval(point["deployed_return"])
             return point["deployed_return"]
 
         add_eval(0)
@@ -626,6 +680,8 @@ def _run(
             # --- one advised training episode (COMA: then one update on its executed actions;
             # PPO updates inside the episode whenever its rollout buffer is full)
             epsilon = learner.begin_training_episode() if per_episode_update else None
+            if learned is not None:  # τ: the learned teacher sees the episode count
+                learned.start_episode(j)
             res = run_training_episode(
                 env,
                 student,
@@ -633,7 +689,7 @@ def _run(
                 episode_idx=j,
                 seed=child_seed(config.seed, "train-env", j),
                 rng=make_rng(config.seed, "train-act", j),
-                heuristic=method.name if method.reuse_rule else config.heuristic,
+                heuristic=method.name if (method.reuse_rule or learned) else config.heuristic,
                 log=log,
                 clock=clock,
             )
