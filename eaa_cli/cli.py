@@ -236,14 +236,15 @@ def _env_settings(pairs: list[str]) -> dict[str, object]:
     for pair in pairs:
         key, sep, raw = pair.partition("=")
         if not sep or not key.strip():
-            raise ConfigError(f"--env-set must be KEY=VALUE, e.g. --env-set port=6000; got {pair!r}")
+            raise ConfigError(
+                f"--env-set must be KEY=VALUE, e.g. --env-set port=6000; got {pair!r}"
+            )
         try:
             value: object = json.loads(raw)
         except json.JSONDecodeError:
             value = raw
         settings[key.strip()] = value
     return settings
-
 
 
 @app.command("train-teacher")
@@ -298,7 +299,7 @@ def train_teacher_cmd(
     force: ForceOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
-    """Train a teacher from scratch (COMA team for USAR, PPO for Pacman, SARSA for HFO) and store it.
+    """Train a teacher from scratch (COMA for USAR, PPO for Pacman, SARSA for HFO) and store it.
 
     Examples: eaa train-teacher --env usar-4room --episodes 16000 --name teacher-4room ;
     eaa train-teacher --env usar-14room --episodes 40000 --eval-every 1000 --resume ;

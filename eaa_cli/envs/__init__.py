@@ -214,7 +214,8 @@ register(
         entry_point="eaa_cli.envs.hfo:HfoEnv",
         config_entry_point="eaa_cli.envs.hfo:HfoConfig",
         kwargs={},
-        description="Half Field Offense, 2 learning attackers vs goalie + defender (simulator or real server)",
+        description="Half Field Offense, 2 learning attackers vs goalie + defender "
+        "(simulator or real server)",
         family="hfo",
     )
 )
