@@ -1,7 +1,12 @@
 """The HFO 2v2 half-field simulator core: rcssserver cycle physics, macro-actions, NPCs, referee.
 
-Pure Python floats for the 5 moving objects (faster than numpy at this size) and small numpy
-grids for the candidate searches of SHOOT, PASS and DRIBBLE. It reads nothing and writes nothing;
+Pure Python floats for the 5 moving objects (faster than numpy at this size) and for the
+candidate searches of SHOOT, PASS and DRIBBLE (per-candidate loops with early exits); numpy only
+where a vectorised form pays (ranking shot courses, many can-shoot tests) or where its last bits
+must be kept (numpy's arctan2 / arcsin / exp / log / power / hypot differ from `math`'s in the
+last bit; a `math` shortcut defers to numpy whenever that could flip a decision). Every shortcut
+keeps each formula's operation order, so trajectories are bit-identical to the straightforward
+vectorised version. It reads nothing and writes nothing;
 `eaa_cli.envs.hfo.HfoEnv` wraps it as a PettingZoo env and documents the rules (the manual is that
 module's docstring). Spec: `spec/hfo_simulator.md` (cited as §x) and `spec/pacman_hfo_original.md`
 §2 (cited as S§x).
@@ -15,10 +20,11 @@ from __future__ import annotations
 
 import math
 from bisect import bisect_left
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
-from typing import Literal
+from itertools import chain
+from typing import Any, Literal
 
 import numpy as np
 
@@ -69,6 +75,7 @@ class HfoStatus(IntEnum):
 UNUMS: tuple[int, int, int, int] = (7, 11, 1, 2)
 """Uniform numbers by player index: offense 7, offense 11, goalie 1, field defender 2 (S§2.2)."""
 _GOALIE, _DEFENDER = 2, 3
+_UNUMS_F = tuple(float(u) for u in UNUMS)
 
 # ----------------------------------------------------------------------------------------------
 # rcssserver default constants (§2 table; [SP] serverparam.cpp)
@@ -111,6 +118,9 @@ TACKLE_RAND_FACTOR = 2.0
 STAMINA_MAX = 8000.0
 STAMINA_INC_MAX = 45.0
 COLLISION_BALL = PLAYER_SIZE + BALL_SIZE  # 0.385
+_COLLISION_BALL2 = COLLISION_BALL * COLLISION_BALL
+_KICKABLE_AREA2 = KICKABLE_AREA * KICKABLE_AREA
+_CLIENT_KICKABLE2 = CLIENT_KICKABLE * CLIENT_KICKABLE
 
 GOAL_TEST_X = PITCH_HALF_LENGTH + BALL_SIZE  # 52.585 [REF crossGoalLine]
 GOAL_TEST_HALF_WIDTH = GOAL_HALF_WIDTH + GOAL_POST_RADIUS  # 7.07
@@ -120,13 +130,20 @@ X_MIN, X_MAX = -0.1 * PITCH_HALF_LENGTH, 1.1 * PITCH_HALF_LENGTH  # [-5.25, 57.7
 Y_MAX = 1.1 * PITCH_HALF_WIDTH  # 37.4
 MAX_R = math.sqrt(PITCH_HALF_LENGTH**2 + (2 * PITCH_HALF_WIDTH) ** 2)  # 85.9069
 OPEN_HALF_WIDTH = 0.5 * KICKABLE_AREA  # 0.5425, blocker half-width [FE calcLargestOpenAngle]
+_X_SCALE = 2.0 / (X_MAX - X_MIN)
+_D_SCALE = 2.0 / MAX_R
 
 _PI = math.pi
+_INF = math.inf
 _TWO_PI = 2.0 * math.pi
 _DEG = math.pi / 180.0
+_DEG_12 = 12.0 * _DEG
+_DEG_50 = 50.0 * _DEG
+_DEG_20 = 20.0 * _DEG
 _COS_12 = math.cos(12.0 * math.pi / 180.0)
 _NEVER = 1000  # reach cycle for "cannot reach within the horizon"
 _HORIZON = 50  # reach-cycle search horizon (§4.1)
+_C_FIELD = KICKABLE_AREA - 0.15  # control radius of a field player in the reach-cycle estimate
 
 # ----------------------------------------------------------------------------------------------
 # Feature names (S§2.4 table, T = 1, O = 2)
@@ -179,12 +196,34 @@ def dash_distances(n: int = 61) -> tuple[float, ...]:
 
 _DASH_D: tuple[float, ...] = dash_distances(61)
 _DASH_D_NP = np.array(_DASH_D)
+# D padded with -inf / +inf: bisect_left(D, x) <= k  <=>  x <= _DX_PAD[k + _DX_OFF], any int k
+_DX_OFF = 4
+_DX_PAD = np.concatenate([np.full(_DX_OFF, -np.inf), _DASH_D_NP, np.full(_DX_OFF, np.inf)])
+_DX_PAD_F: tuple[float, ...] = tuple(_DX_PAD.tolist())
 # ball travel after t cycles per unit first speed, and player drift per unit velocity
 _FB: tuple[float, ...] = tuple((1.0 - BALL_DECAY**t) / (1.0 - BALL_DECAY) for t in range(61))
 _FP: tuple[float, ...] = tuple((1.0 - PLAYER_DECAY**t) / (1.0 - PLAYER_DECAY) for t in range(61))
 _FB_NP = np.array(_FB)
 _FP_NP = np.array(_FP)
 _FP_INF = 1.0 / (1.0 - PLAYER_DECAY)
+# reach-cycle start bounds: running maxima of D(t) - q * ball travel(t), t = 0..50, for ball
+# speeds away from the player q = -3.2, -3.15, ..., 3.2 (non-decreasing, so bisectable)
+_LO_STEPS_PER_MPS = 20.0
+_LO_Q: tuple[float, ...] = tuple((k - 64) / _LO_STEPS_PER_MPS for k in range(129))
+
+
+def _running_max(values: Sequence[float]) -> tuple[float, ...]:
+    out = []
+    top = -math.inf
+    for v in values:
+        top = v if v > top else top
+        out.append(top)
+    return tuple(out)
+
+
+_LO_TABLES: tuple[tuple[float, ...], ...] = tuple(
+    _running_max([_DASH_D[t] - q * _FB[t] for t in range(_HORIZON + 1)]) for q in _LO_Q
+)
 _LOG_DECAY = math.log(BALL_DECAY)
 
 # reset distribution (S§2.3, [REF resetField])
@@ -217,8 +256,27 @@ _TRAP_AHEAD = PLAYER_SIZE + 0.2 * KICKABLE_MARGIN + BALL_SIZE  # 0.525
 _DR_AHEAD = _DASH_D_NP[_DR_ND] + _TRAP_AHEAD
 _BALL_DECAY_POW = BALL_DECAY ** np.arange(61)
 _COS_100 = math.cos(100.0 * math.pi / 180.0)
+# the same tables as plain floats for the per-candidate loop (values taken from the arrays)
+_DR_REL16_F: tuple[float, ...] = tuple(_DR_REL16.tolist())
+_DR_ABS_REL16: tuple[float, ...] = tuple(_DR_ABS_REL[::3].tolist())
+_DR_ND3: tuple[int, ...] = tuple(_DR_ND[:3].tolist())
+_DR_AHEAD3: tuple[float, ...] = tuple(_DR_AHEAD[:3].tolist())
+_DR_FAC: tuple[float, ...] = (math.inf,) + tuple(
+    ((1.0 - BALL_DECAY) / (1.0 - _BALL_DECAY_POW[1:])).tolist()
+)  # (1 - decay) / (1 - decay^n): first speed per metre for a ball arriving after n cycles
+_DR_CLEAR2 = 0.485 * 0.485
+# per number of turns n_t (0-2): (n, drift factor _FP[n], trap distance, _DR_FAC[n]) for the
+# dash counts 4, 3, 2, where n = 1 + n_t + dashes is the number of cycles until the trap
+_DR_STEPS: tuple[tuple[tuple[int, float, float, float], ...], ...] = tuple(
+    tuple((n, _FP[n], ahead, _DR_FAC[n]) for n, ahead in zip(ns, _DR_AHEAD3, strict=True))
+    for ns in ([1 + n_t + nd for nd in _DR_ND3] for n_t in range(3))
+)
+_BALL_SPEED_MAX2 = BALL_SPEED_MAX * BALL_SPEED_MAX
 _CAN_SHOOT_Y = np.linspace(-GOAL_HALF_WIDTH + 0.5, GOAL_HALF_WIDTH - 0.5, 14)
+_CAN_SHOOT_Y_F: tuple[float, ...] = tuple(_CAN_SHOOT_Y.tolist())
 _SHOOT_SPEED_STEPS = 0.3 * np.arange(6)
+_SHOOT_SPEED_STEPS_F: tuple[float, ...] = tuple(_SHOOT_SPEED_STEPS.tolist())
+_K24: tuple[float, ...] = tuple(float(k) for k in range(24))
 _PREP_SPEED = 2.5  # best first speed reachable after a preparatory kick (§4.6) [INF]
 
 
@@ -285,21 +343,42 @@ def _largest_gap(
     return best
 
 
-def _open_angle2(
-    sx: float,
-    sy: float,
-    bot: float,
-    top: float,
-    ax: float,
-    ay: float,
-    ad: float,
-    bx: float,
-    by: float,
-    bd: float,
-    max_d: float,
-) -> float:
-    """:func:`_open_angle` for exactly two opponents at known distances ``ad``, ``bd``."""
-    return _largest_gap(sx, sy, bot, top, ((ax, ay, ad), (bx, by, bd)), max_d)
+def _largest_gap2(bot: float, top: float, lo1: float, hi1: float, lo2: float, hi2: float) -> float:
+    """:func:`_largest_gap` unrolled for two blockers already turned into angular cuts
+    [lo, hi] (phi -+ atan(OPEN_HALF_WIDTH / distance)), applied in that order; a blocker that
+    is not nearer than ``max_d`` is passed as the cut (inf, inf), which leaves every interval
+    whole. Same splits, same subtractions, same result as the list version."""
+    if hi1 < bot or lo1 > top:
+        ivs: tuple[tuple[float, float], ...] = ((bot, top),)
+    else:
+        ivs = ((bot, lo1), (hi1, top))
+    best = 0.0
+    for a, b in ivs:
+        if hi2 < a or lo2 > b:
+            w = b - a
+            if w > best:
+                best = w
+        else:
+            w = lo2 - a
+            if w > best:
+                best = w
+            w = b - hi2
+            if w > best:
+                best = w
+    return best
+
+
+def _turn_needed1(dx: float, dy: float, dist: float, ctrl: float, cb: float, sb: float) -> bool:
+    """`HfoSim._turn_needed` for one element, (cb, sb) = (cos, sin) of the body angle."""
+    dist = dist + 1e-9
+    cos_err = (dx * cb + dy * sb) / dist
+    r = ctrl / dist
+    if r > 1.0:
+        r = 1.0
+    cos_tol = math.sqrt(1.0 - r * r)
+    if cos_tol > _COS_12:
+        cos_tol = _COS_12
+    return cos_err < cos_tol
 
 
 def _defender_home(bx: float, by: float) -> tuple[float, float]:
@@ -425,16 +504,37 @@ class HfoSim:
     def set_rng(self, rng: np.random.Generator) -> None:
         """Use ``rng`` from now on (drops the buffered draws of the previous generator)."""
         self.rng = rng
-        self._ubuf: list[float] = []
-        self._ui = 0
+        self._start_stream([])
 
-    def _u(self) -> float:
-        i = self._ui
-        if i >= len(self._ubuf):
-            self._ubuf = self.rng.random(4096).tolist()
-            i = 0
-        self._ui = i + 1
-        return self._ubuf[i]
+    def _start_stream(self, rest: list[float]) -> None:
+        # `self._u()` returns the next U[0, 1): a builtin `__next__` over `rest`, then over
+        # blocks of 4096 draws, each drawn from `self.rng` only when the previous one is used
+        # up (so the generator's stream interleaves with `place()`'s draws exactly as
+        # one-at-a-time buffering would); `_ublock` is the block being read
+        self._ublock: Iterator[float] = iter(rest)
+        blocks = chain((self._ublock,), iter(self._next_block, None))
+        self._u: Callable[[], float] = chain.from_iterable(blocks).__next__
+
+    def _next_block(self) -> Iterator[float]:
+        self._ublock = iter(self.rng.random(4096).tolist())
+        return self._ublock
+
+    def __getstate__(self) -> dict[str, Any]:
+        # pickle / deepcopy: the unread draws of the current block instead of the iterators
+        rest = list(self._ublock)
+        self._start_stream(rest)  # reading them emptied the live block: restart from a copy
+        state = self.__dict__.copy()
+        del state["_u"]
+        state["_ublock"] = rest
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        if "_ubuf" in state:  # pickled by the earlier one-draw-at-a-time buffer
+            rest = state.pop("_ubuf")[state.pop("_ui") :]
+        else:
+            rest = state.pop("_ublock")
+        self.__dict__.update(state)
+        self._start_stream(list(rest))
 
     def fresh_server(self) -> None:
         """Values a newly started server has: default body angles, default stale shot courses."""
@@ -451,20 +551,20 @@ class HfoSim:
         Body angles keep their values (rcssserver `place`); stamina is recovered.
         """
         rng = self.rng
-        u = rng.random(9)
+        u = rng.random(9).tolist()  # plain floats: the same IEEE arithmetic, less overhead
         bx = u[0] * 0.2 * PITCH_HALF_LENGTH  # U[0, 10.5]
         by = (2.0 * u[1] - 1.0) * 0.8 * PITCH_HALF_WIDTH  # U[-27.2, 27.2]
-        order = rng.permutation(len(_OFFSETS))
-        self.bx, self.by, self.bvx, self.bvy = float(bx), float(by), 0.0, 0.0
+        order = rng.permutation(len(_OFFSETS)).tolist()
+        self.bx, self.by, self.bvx, self.bvy = bx, by, 0.0, 0.0
         for k in range(2):  # attacker k (connection order: unum 7 first) takes offset k
-            ox, oy = _OFFSETS[int(order[k])]
+            ox, oy = _OFFSETS[order[k]]
             x = bx + 10.5 * (u[2 + 2 * k] + ox)
             y = by + 10.5 * (u[3 + 2 * k] + oy)
-            self.px[k] = float(min(max(x, -0.1), PITCH_HALF_LENGTH))
-            self.py[k] = float(min(max(y, -0.8 * PITCH_HALF_WIDTH), 0.8 * PITCH_HALF_WIDTH))
+            self.px[k] = min(max(x, -0.1), PITCH_HALF_LENGTH)
+            self.py[k] = min(max(y, -0.8 * PITCH_HALF_WIDTH), 0.8 * PITCH_HALF_WIDTH)
         self.px[_GOALIE], self.py[_GOALIE] = PITCH_HALF_LENGTH, 0.0
-        self.px[_DEFENDER] = float(42.0 + u[6] * 10.5)  # U[42, 52.5]
-        self.py[_DEFENDER] = float((2.0 * u[7] - 1.0) * 0.8 * PITCH_HALF_WIDTH)
+        self.px[_DEFENDER] = 42.0 + u[6] * 10.5  # U[42, 52.5]
+        self.py[_DEFENDER] = (2.0 * u[7] - 1.0) * 0.8 * PITCH_HALF_WIDTH
         for i in range(4):
             self.pvx[i] = self.pvy[i] = 0.0
             self.stamina[i] = STAMINA_MAX
@@ -528,37 +628,40 @@ class HfoSim:
         referee; stamina.
         """
         self._prepare()
-        cmd0 = self._learner_cmd(0, action0)
-        cmd1 = self._learner_cmd(1, action1)
-        cmd_g = _NO_CMD if self.frozen[_GOALIE] else self._goalie_cmd()
-        cmd_d = _NO_CMD if self.frozen[_DEFENDER] else self._defender_cmd()
+        frozen = self.frozen
+        cmds = (
+            self._learner_cmd(0, action0),
+            self._learner_cmd(1, action1),
+            _NO_CMD if frozen[_GOALIE] else self._goalie_cmd(),
+            _NO_CMD if frozen[_DEFENDER] else self._defender_cmd(),
+        )
         prev_bx, prev_by = self.bx, self.by
 
-        # --- body commands (kicks first, then the tackle, then the catch, which wins)
+        # --- body commands in player order (kicks first, then the tackle, then the catch,
+        # which wins); the order matters: turns, kicks and tackles draw noise
         bax = bay = 0.0
         dash = [0.0, 0.0, 0.0, 0.0]
-        for i, cmd in ((0, cmd0), (1, cmd1), (_GOALIE, cmd_g), (_DEFENDER, cmd_d)):
-            kind = cmd[0]
+        for i in range(4):
+            kind, arg1, arg2 = cmds[i]
             if kind == _C_DASH:
-                dash[i] = cmd[1]
+                dash[i] = arg1
             elif kind == _C_TURN:
-                self._exec_turn(i, cmd[1])
+                self._exec_turn(i, arg1)
             elif kind == _C_KICK:
-                ax, ay = self._exec_kick(i, cmd[1], cmd[2])
+                ax, ay = self._exec_kick(i, arg1, arg2)
                 bax += ax
                 bay += ay
             elif kind == _C_TACKLE:
-                ax, ay = self._exec_tackle(i, cmd[1], cmd[2])
+                ax, ay = self._exec_tackle(i, arg1, arg2)
                 bax += ax
                 bay += ay
-        caught = cmd_g[0] == _C_CATCH and self._exec_catch()
+        caught = cmds[_GOALIE][0] == _C_CATCH and self._exec_catch()
         if caught:
             bax = bay = 0.0
 
         # --- movement
         self._move_ball(bax, bay)
-        for i in range(4):
-            self._move_player(i, dash[i])
+        self._move_players(dash)
 
         # --- collisions (ball-player only; §2 makes player-player optional)
         self._collide()
@@ -566,11 +669,12 @@ class HfoSim:
         # --- referee, then stamina
         self.t += 1
         status = self._referee(prev_bx, prev_by)
+        stamina = self.stamina
         for i in range(4):
-            s = self.stamina[i] - dash[i] + STAMINA_INC_MAX
-            self.stamina[i] = STAMINA_MAX if s > STAMINA_MAX else (0.0 if s < 0.0 else s)
-            if self.frozen[i]:
-                self.frozen[i] -= 1
+            s = stamina[i] - dash[i] + STAMINA_INC_MAX
+            stamina[i] = STAMINA_MAX if s > STAMINA_MAX else (0.0 if s < 0.0 else s)
+            if frozen[i]:
+                frozen[i] -= 1
         self.since_catch += 1
         self.status = status
         return status
@@ -614,12 +718,14 @@ class HfoSim:
         return ax, ay
 
     def _exec_turn(self, i: int, moment: float) -> None:
-        moment = max(-_PI, min(_PI, moment))
+        moment = moment if moment < _PI else _PI  # max(-pi, min(pi, moment))
+        moment = moment if moment > -_PI else -_PI
         if moment == 0.0:
             return
         speed = math.sqrt(self.pvx[i] ** 2 + self.pvy[i] ** 2)
         noise = 1.0 + (2.0 * self._u() - 1.0) * PLAYER_RAND if self.noise else 1.0
-        self.body[i] = _norm_angle(self.body[i] + moment * noise / (1.0 + INERTIA_MOMENT * speed))
+        body = self.body
+        body[i] = math.remainder(body[i] + moment * noise / (1.0 + INERTIA_MOMENT * speed), _TWO_PI)
 
     def tackle_probability(self, i: int, foul: bool) -> float:
         """Tackle success probability of player i now (§2 Tackle; foul exponent if it applies)."""
@@ -695,8 +801,9 @@ class HfoSim:
                 vx *= BALL_SPEED_MAX / s
                 vy *= BALL_SPEED_MAX / s
         if self.noise and (vx or vy):
-            r = self._u() * BALL_RAND * math.sqrt(vx * vx + vy * vy)
-            th = (2.0 * self._u() - 1.0) * _PI
+            u = self._u
+            r = u() * BALL_RAND * math.sqrt(vx * vx + vy * vy)
+            th = (2.0 * u() - 1.0) * _PI
             vx += r * math.cos(th)
             vy += r * math.sin(th)
         self.bx += vx
@@ -704,47 +811,56 @@ class HfoSim:
         self.bvx = vx * BALL_DECAY
         self.bvy = vy * BALL_DECAY
 
-    def _move_player(self, i: int, power: float) -> None:
-        vx, vy = self.pvx[i], self.pvy[i]
-        if power > 0.0:
-            a = DASH_POWER_RATE * power  # effort 1 (stamina ignored, §2)
-            b = self.body[i]
-            vx += a * math.cos(b)
-            vy += a * math.sin(b)
-            s = math.sqrt(vx * vx + vy * vy)
-            if s > PLAYER_SPEED_MAX:
-                vx *= PLAYER_SPEED_MAX / s
-                vy *= PLAYER_SPEED_MAX / s
-        if self.noise and (vx or vy):
-            r = self._u() * PLAYER_RAND * math.sqrt(vx * vx + vy * vy)
-            th = (2.0 * self._u() - 1.0) * _PI
-            vx += r * math.cos(th)
-            vy += r * math.sin(th)
-        self.px[i] += vx
-        self.py[i] += vy
-        self.pvx[i] = vx * PLAYER_DECAY
-        self.pvy[i] = vy * PLAYER_DECAY
+    def _move_players(self, dash: Sequence[float]) -> None:
+        """Move the 4 players in index order with dash powers ``dash`` (0 = no dash)."""
+        px, py, pvx, pvy, body = self.px, self.py, self.pvx, self.pvy, self.body
+        noise = self.noise
+        u = self._u
+        sqrt, cos, sin = math.sqrt, math.cos, math.sin
+        for i in range(4):
+            vx = pvx[i]
+            vy = pvy[i]
+            power = dash[i]
+            if power > 0.0:
+                a = DASH_POWER_RATE * power  # effort 1 (stamina ignored, §2)
+                b = body[i]
+                vx += a * cos(b)
+                vy += a * sin(b)
+                s = sqrt(vx * vx + vy * vy)
+                if s > PLAYER_SPEED_MAX:
+                    vx *= PLAYER_SPEED_MAX / s
+                    vy *= PLAYER_SPEED_MAX / s
+            if noise and (vx or vy):
+                r = u() * PLAYER_RAND * sqrt(vx * vx + vy * vy)
+                th = (2.0 * u() - 1.0) * _PI
+                vx += r * cos(th)
+                vy += r * sin(th)
+            px[i] += vx
+            py[i] += vy
+            pvx[i] = vx * PLAYER_DECAY
+            pvy[i] = vy * PLAYER_DECAY
 
     def _collide(self) -> None:
         """Ball and player closer than 0.385: both pushed to touching distance about their
         midpoint, both velocities times -0.1 [STD collisions]."""
         bx, by = self.bx, self.by
+        px, py = self.px, self.py
         for i in range(4):
-            dx = bx - self.px[i]
-            dy = by - self.py[i]
+            dx = bx - px[i]
+            dy = by - py[i]
             d2 = dx * dx + dy * dy
-            if d2 >= COLLISION_BALL * COLLISION_BALL:
+            if d2 >= _COLLISION_BALL2:
                 continue
             d = math.sqrt(d2)
             if d > 0.0:
                 ux, uy = dx / d, dy / d
             else:
                 ux, uy = math.cos(self.body[i]), math.sin(self.body[i])
-            mx = 0.5 * (bx + self.px[i])
-            my = 0.5 * (by + self.py[i])
+            mx = 0.5 * (bx + px[i])
+            my = 0.5 * (by + py[i])
             half = 0.5 * COLLISION_BALL
             bx, by = mx + ux * half, my + uy * half
-            self.px[i], self.py[i] = mx - ux * half, my - uy * half
+            px[i], py[i] = mx - ux * half, my - uy * half
             self.bvx *= -0.1
             self.bvy *= -0.1
             self.pvx[i] *= -0.1
@@ -773,10 +889,11 @@ class HfoSim:
         # 5. counters: scan offense 7, 11, then goalie, defender
         self.untouched += 1
         offense_poss = False
-        r2 = KICKABLE_AREA * KICKABLE_AREA
+        r2 = _KICKABLE_AREA2
+        px, py = self.px, self.py
         for i in range(4):
-            dx = bx - self.px[i]
-            dy = by - self.py[i]
+            dx = bx - px[i]
+            dy = by - py[i]
             if dx * dx + dy * dy < r2:
                 self.untouched = 0
                 if i < 2:
@@ -796,113 +913,142 @@ class HfoSim:
     # ------------------------------------------------------------------------------------------
 
     def _prepare(self) -> None:
-        bx, by = self.bx, self.by
-        lim = CLIENT_KICKABLE * CLIENT_KICKABLE
-        for i in range(4):
-            dx = bx - self.px[i]
-            dy = by - self.py[i]
-            d2 = dx * dx + dy * dy
-            self._dball[i] = math.sqrt(d2)
-            self._kick[i] = d2 < lim
-        for i in range(4):
-            self._reach_cycle(i)
+        """The shared world model of this cycle: each player's ball distance, client-side
+        kickability and reach-cycle estimate (§4.1) with its intercept point.
 
-    def _reach_cycle(self, i: int) -> None:
-        """Reach-cycle estimate of player i (§4.1); stores the cycle and the intercept point.
+        Reach cycle: the first t in [0, 50] at which the distance from the player's drift
+        point to the ball, minus the control radius, is covered by t - n_turn full dashes from
+        rest (_NEVER if none). The heading test compares cosines (no trigonometry in the loop)
+        and runs only when t full dashes would suffice.
 
-        The first t in [0, 50] at which the distance from the player's drift point to the
-        ball, minus the control radius, is covered by t - n_turn full dashes from rest. The
-        heading test compares cosines (no trigonometry in the loop) and runs only when t full
-        dashes would suffice.
+        Speed-ups that cannot change the answer: an unreachable ball is recognised up front
+        (the ball heading straight at the player at full speed); a t is skipped without the
+        distance when a lower bound of the distance already rules it out (the projection of
+        the ball-to-drift-point vector on the initial player-to-ball direction, minus c_max
+        and a 1e-9 m margin against rounding); and the scan starts at a bisected t before
+        which that skip test surely passes (tabulated for the ball's speed away from the
+        player, rounded down).
         """
-        x, y = self.px[i], self.py[i]
-        vx, vy = self.pvx[i], self.pvy[i]
         bx, by, bvx, bvy = self.bx, self.by, self.bvx, self.bvy
-        sqrt = math.sqrt
+        px, py, pvx, pvy, body = self.px, self.py, self.pvx, self.pvy, self.body
+        dball, kick = self._dball, self._kick
+        reach, reach_x, reach_y = self._reach, self._reach_x, self._reach_y
+        sqrt, cos, sin = math.sqrt, math.cos, math.sin
         dash_d = _DASH_D
         f_ball = _FB
         f_player = _FP
-        goalie = i == _GOALIE
-        c_field = KICKABLE_AREA - 0.15
-        c_max = CATCHABLE_AREA_LENGTH if goalie else c_field
-        speed = sqrt(vx * vx + vy * vy)
+        c_field = _C_FIELD
         bspeed = sqrt(bvx * bvx + bvy * bvy)
-        ddx = bx - x
-        ddy = by - y
-        # lower bound: D(t) + ball travel(t) must cover d0 - control - own drift
-        need0 = sqrt(ddx * ddx + ddy * ddy) - c_max - speed * _FP_INF
-        lo = 0
-        if need0 > 0.0:
-            if dash_d[_HORIZON] + bspeed * f_ball[_HORIZON] < need0:
-                self._never(i)
-                return
-            hi = _HORIZON
-            while lo < hi:
-                mid = (lo + hi) >> 1
-                if dash_d[mid] + bspeed * f_ball[mid] >= need0:
-                    hi = mid
-                else:
-                    lo = mid + 1
-        body = self.body[i]
-        cb = math.cos(body)
-        sb = math.sin(body)
-        max_turn = _PI / (1.0 + INERTIA_MOMENT * speed)
-        cos_max_turn = math.cos(max_turn)
-        for t in range(lo, _HORIZON + 1):
-            fb = f_ball[t]
-            fp = f_player[t]
-            tx = bx + bvx * fb
-            ty = by + bvy * fb
-            dx = tx - x - vx * fp
-            dy = ty - y - vy * fp
-            d2 = dx * dx + dy * dy
-            c = c_field
-            if goalie and tx >= PENALTY_AREA_X and abs(ty) <= PENALTY_AREA_HALF_WIDTH:
-                c = CATCHABLE_AREA_LENGTH
-            if d2 <= c * c:
-                break
-            dist = sqrt(d2)
-            need = dist - c
-            if dash_d[t] < need:
+        never_dash = dash_d[_HORIZON] + bspeed * f_ball[_HORIZON]
+        for i in range(4):
+            x = px[i]
+            y = py[i]
+            ddx = bx - x
+            ddy = by - y
+            d2 = ddx * ddx + ddy * ddy
+            d0 = dball[i] = sqrt(d2)
+            kick[i] = d2 < _CLIENT_KICKABLE2
+            vx = pvx[i]
+            vy = pvy[i]
+            goalie = i == _GOALIE
+            c_max = CATCHABLE_AREA_LENGTH if goalie else c_field
+            speed = sqrt(vx * vx + vy * vy)
+            # unreachable: D(t) + ball travel(t) never covers d0 - control - own drift
+            need0 = d0 - c_max - speed * _FP_INF
+            if need0 > 0.0 and never_dash < need0:
+                reach[i] = _NEVER
+                reach_x[i] = bx + bvx * f_ball[_HORIZON]
+                reach_y[i] = by + bvy * f_ball[_HORIZON]
                 continue
-            cos_err = (dx * cb + dy * sb) / dist
-            r = c / dist
-            cos_tol = sqrt(1.0 - r * r)  # cos(max(12 deg, asin(c / dist)))
-            if cos_tol > _COS_12:
-                cos_tol = _COS_12
-            if cos_err >= cos_tol:
-                k = t
-            elif cos_err >= cos_max_turn:
-                k = t - 1
+            # skip test: dash_d[t] < skip0 + b_away * fb - v_away * fp  =>  dash_d[t] < dist - c
+            lo = 0
+            if d0 > 0.0:
+                b_away = (bvx * ddx + bvy * ddy) / d0
+                v_away = (vx * ddx + vy * ddy) / d0
+                skip0 = d0 - c_max - 1e-9
+                # every t before the first with D(t) - b_away * fb(t) >= skip0 - max(v_away,
+                # 0) / 0.6 passes the skip test; that first t is found in the table of a grid
+                # value q <= b_away (a start at most as late: rounding is monotone)
+                bound = skip0 - (v_away * _FP_INF if v_away > 0.0 else 0.0)
+                if bound > 0.0:
+                    k = int((b_away - _LO_Q[0]) * _LO_STEPS_PER_MPS)
+                    if k >= len(_LO_Q):
+                        k = len(_LO_Q) - 1
+                    if k > 0 and _LO_Q[k] > b_away:
+                        k -= 1
+                    if k >= 0 and _LO_Q[k] <= b_away:  # else (a ball faster than any kick): 0
+                        lo = bisect_left(_LO_TABLES[k], bound, 0, _HORIZON)
             else:
-                k = t - 2
-            if k > 0 and dash_d[k] >= need:
-                break
-        else:
-            self._never(i)
-            return
-        self._reach[i] = t
-        self._reach_x[i] = tx
-        self._reach_y[i] = ty
-
-    def _never(self, i: int) -> None:
-        self._reach[i] = _NEVER
-        self._reach_x[i] = self.bx + self.bvx * _FB[_HORIZON]
-        self._reach_y[i] = self.by + self.bvy * _FB[_HORIZON]
+                b_away = v_away = 0.0
+                skip0 = -_INF
+            b = body[i]
+            cb = cos(b)
+            sb = sin(b)
+            cos_max_turn = cos(_PI / (1.0 + INERTIA_MOMENT * speed))
+            c = c_field
+            c2 = c * c
+            for t in range(lo, _HORIZON + 1):
+                fb = f_ball[t]
+                fp = f_player[t]
+                dash = dash_d[t]
+                if dash < skip0 + b_away * fb - v_away * fp:
+                    continue
+                tx = bx + bvx * fb
+                ty = by + bvy * fb
+                dx = tx - x - vx * fp
+                dy = ty - y - vy * fp
+                d2 = dx * dx + dy * dy
+                if goalie:
+                    if tx >= PENALTY_AREA_X and abs(ty) <= PENALTY_AREA_HALF_WIDTH:
+                        c = CATCHABLE_AREA_LENGTH
+                    else:
+                        c = c_field
+                    c2 = c * c
+                if d2 <= c2:
+                    break
+                dist = sqrt(d2)
+                need = dist - c
+                if dash < need:
+                    continue
+                cos_err = (dx * cb + dy * sb) / dist
+                r = c / dist
+                cos_tol = sqrt(1.0 - r * r)  # cos(max(12 deg, asin(c / dist)))
+                if cos_tol > _COS_12:
+                    cos_tol = _COS_12
+                if cos_err >= cos_tol:
+                    k = t
+                elif cos_err >= cos_max_turn:
+                    k = t - 1
+                else:
+                    k = t - 2
+                if k > 0 and dash_d[k] >= need:
+                    break
+            else:
+                reach[i] = _NEVER
+                reach_x[i] = bx + bvx * f_ball[_HORIZON]
+                reach_y[i] = by + bvy * f_ball[_HORIZON]
+                continue
+            reach[i] = t
+            reach_x[i] = tx
+            reach_y[i] = ty
 
     def _ball_at(self, t: int) -> tuple[float, float]:
-        t = min(max(t, 0), _HORIZON)
-        return self.bx + self.bvx * _FB[t], self.by + self.bvy * _FB[t]
+        t = 0 if t < 0 else (_HORIZON if t > _HORIZON else t)
+        fb = _FB[t]
+        return self.bx + self.bvx * fb, self.by + self.bvy * fb
 
     def _offside_line(self) -> float:
         """max(ball x, the second-last defender's x) (§4.2)."""
-        second_last = min(self.px[_GOALIE], self.px[_DEFENDER])
-        return max(self.bx, second_last)
+        px = self.px
+        gx, dx = px[_GOALIE], px[_DEFENDER]
+        second_last = dx if dx < gx else gx
+        bx = self.bx
+        return second_last if second_last > bx else bx
 
     # --- basic body behaviours (return command tuples) -----------------------------------------
 
     def _turn_to(self, i: int, tx: float, ty: float) -> tuple[int, float, float]:
-        err = _norm_angle(math.atan2(ty - self.py[i], tx - self.px[i]) - self.body[i])
+        err = math.remainder(math.atan2(ty - self.py[i], tx - self.px[i]) - self.body[i], _TWO_PI)
         if abs(err) < _DEG:
             return _NO_CMD
         speed = math.sqrt(self.pvx[i] ** 2 + self.pvy[i] ** 2)
@@ -913,16 +1059,18 @@ class HfoSim:
     ) -> tuple[int, float, float] | None:
         """Body_GoToPoint stand-in (§4.1): turn if the heading error is too large, else dash
         (power reduced to stop ``stop`` m short of the target); None once within dist_thr."""
-        x = self.px[i] + self.pvx[i]
-        y = self.py[i] + self.pvy[i]
-        dx = tx - x
-        dy = ty - y
+        pvx = self.pvx[i]
+        pvy = self.pvy[i]
+        dx = tx - (self.px[i] + pvx)
+        dy = ty - (self.py[i] + pvy)
         dist = math.sqrt(dx * dx + dy * dy)
         if dist - stop < dist_thr:
             return None
-        err = _norm_angle(math.atan2(dy, dx) - self.body[i])
-        if abs(err) > max(12.0 * _DEG, math.atan2(dist_thr, dist)):
-            speed = math.sqrt(self.pvx[i] ** 2 + self.pvy[i] ** 2)
+        atan2 = math.atan2
+        err = math.remainder(atan2(dy, dx) - self.body[i], _TWO_PI)
+        tol = atan2(dist_thr, dist)
+        if abs(err) > (tol if tol > _DEG_12 else _DEG_12):
+            speed = math.sqrt(pvx**2 + pvy**2)
             return (_C_TURN, err * (1.0 + INERTIA_MOMENT * speed), 0.0)
         p = (dist * math.cos(err) - stop) / DASH_POWER_RATE
         p = power if p > power else p
@@ -1023,16 +1171,18 @@ class HfoSim:
         mate = 1 - i
         r = self._reach
         self_min = r[i]
-        opp_min = min(r[_GOALIE], r[_DEFENDER])
+        rg, rd = r[_GOALIE], r[_DEFENDER]
+        opp_min = rd if rd < rg else rg
+        mate_kicks = self._kick[mate]
         if (
             self_min < _NEVER
-            and not self._kick[mate]
+            and not mate_kicks
             and (self_min <= 3 or (self_min <= r[mate] and self_min < opp_min + 3))
         ):
             return self._intercept(i)
         # --- formation: home position of the ball at the ball step, offside-clipped
-        step = min(r)
-        bsx, bsy = self._ball_at(step)
+        # (min / max written as comparisons that pick the same operand as the builtins)
+        bsx, bsy = self._ball_at(min(r))
         if UNUMS[i] == 11:  # CenterForward
             hx = 0.644 * bsx + 13.5
             hy = 0.55 * bsy - 0.2
@@ -1040,17 +1190,26 @@ class HfoSim:
             hx = 0.761 * bsx + 0.134 * bsy - 0.3
             hy = 0.079 * bsx + 0.442 * bsy - 12.3
         line = self._offside_line()
-        hx = min(hx, max(line, bsx) - 1.0)
-        hx = min(max(hx, 0.0), PITCH_HALF_LENGTH - 1.0)
-        hy = min(max(hy, -PITCH_HALF_WIDTH + 1.0), PITCH_HALF_WIDTH - 1.0)
+        cap = (bsx if bsx > line else line) - 1.0
+        if cap < hx:
+            hx = cap
+        if 0.0 > hx:
+            hx = 0.0
+        if PITCH_HALF_LENGTH - 1.0 < hx:
+            hx = PITCH_HALF_LENGTH - 1.0
+        if -PITCH_HALF_WIDTH + 1.0 > hy:
+            hy = -PITCH_HALF_WIDTH + 1.0
+        if PITCH_HALF_WIDTH - 1.0 < hy:
+            hy = PITCH_HALF_WIDTH - 1.0
         dball = self._dball[i]
-        if self._kick[mate] and dball < 20.0:
+        if mate_kicks and dball < 20.0:
             power = 49.5
         elif self.px[i] > line:
             power = 100.0
         else:
             power = 76.5
-        cmd = self._go_to(i, hx, hy, max(1.0, 0.1 * dball), power)
+        thr = 0.1 * dball
+        cmd = self._go_to(i, hx, hy, thr if thr > 1.0 else 1.0, power)
         return self._turn_to(i, self.bx, self.by) if cmd is None else cmd
 
     # --- SHOOT (§4.3) --------------------------------------------------------------------------
@@ -1092,10 +1251,18 @@ class HfoSim:
         gdy = bys - gy
         gd = np.sqrt(gdx * gdx + gdy * gdy)
         ctrl = np.where(in_pa, CATCHABLE_AREA_LENGTH, KICKABLE_AREA)
-        g_steps = self._steps(gdx, gdy, gd, ctrl, gd - 0.9 * (ctrl + 0.15), self.body[g])
-        catch = active & np.where(in_pa, g_steps <= c, g_steps <= c - 1)
-        g_may = active & in_pa & (g_steps <= c + 1)
-        # field defender
+        # agent2d's steps = n_dash + 2 * turn (n_dash = bisect_left(D, cover) full-power dash
+        # cycles, turn: heading error beyond max(12 deg, asin(ctrl / dist))) is only compared
+        # with step counts k, so `steps <= k` is tested as `cover <= D[k - 2 * turn]` (the
+        # same truth value, no search; _DX_PAD is D padded with -inf / +inf)
+        g_cover = gd - 0.9 * (ctrl + 0.15)
+        g_turn = self._turn_needed(gdx, gdy, gd, ctrl, self.body[g])
+        # catch: steps <= c (penalty area) or <= c - 1 outside; catch or may-catch: steps <=
+        # c + 1 in the penalty area, <= c - 1 outside
+        k_g = (c + (_DX_OFF - 1)) + in_pa - 2 * g_turn
+        catch = active & (g_cover <= _DX_PAD[k_g])
+        g_any = active & (g_cover <= _DX_PAD[k_g + in_pa])
+        # field defender: intercepts if steps <= c - 1 or already within reach; may if <= c + 1
         d = _DEFENDER
         dpx, dpy = self.px[d], self.py[d]
         rel_x = dpx - self.bx
@@ -1103,72 +1270,111 @@ class HfoSim:
         ahead = (rel_x * ux + rel_y * uy) >= 0.0  # within 90 deg of the course
         if defender_zone:
             ahead = ahead & (dpx >= 6.0) & (abs(dpy) <= PENALTY_AREA_HALF_WIDTH)
+        if not ahead.any():  # considered nowhere: no interception, never reaches
+            caught = catch.any(-1)
+            return valid, valid & ~caught, ~g_any.any(-1), np.ones_like(caught)
         ddx = bxs - (dpx + self.pvx[d] * fp)
         ddy = bys - (dpy + self.pvy[d] * fp)
         dd = np.sqrt(ddx * ddx + ddy * ddy)
-        d_steps = self._steps(ddx, ddy, dd, KICKABLE_AREA, dd - 0.8 * KICKABLE_AREA, self.body[d])
+        d_cover = dd - 0.8 * KICKABLE_AREA
+        k_d = (c + (_DX_OFF - 1)) - 2 * self._turn_needed(ddx, ddy, dd, KICKABLE_AREA, self.body[d])
         considered = active & ahead[..., None]
-        inter = considered & ((d_steps <= c - 1) | (dd <= KICKABLE_AREA))
-        d_may = considered & (d_steps <= c + 1)
-        caught = catch.any(-1) | inter.any(-1)
-        g_never = ~(catch | g_may).any(-1)
-        d_never = ~(inter | d_may).any(-1)
+        in_reach = dd <= KICKABLE_AREA
+        inter = considered & ((d_cover <= _DX_PAD[k_d]) | in_reach)
+        d_any = considered & ((d_cover <= _DX_PAD[k_d + 2]) | in_reach)
+        caught = (catch | inter).any(-1)
+        g_never = ~g_any.any(-1)
+        d_never = ~d_any.any(-1)
         return valid, valid & ~caught, g_never, d_never
 
     @staticmethod
-    def _steps(
-        dx: np.ndarray,
-        dy: np.ndarray,
-        dist: np.ndarray,
-        ctrl: np.ndarray | float,
-        cover: np.ndarray,
-        body: float,
+    def _turn_needed(
+        dx: np.ndarray, dy: np.ndarray, dist: np.ndarray, ctrl: np.ndarray | float, body: float
     ) -> np.ndarray:
-        """agent2d's n_turn + n_dash (+1 when a turn is needed) to get within reach.
-
-        A turn is needed when the heading error exceeds max(12 deg, asin(ctrl / dist)),
-        compared through cosines.
-        """
-        n_dash = np.searchsorted(_DASH_D_NP, cover)
+        """agent2d's turn test before dashing to a point: the heading error exceeds
+        max(12 deg, asin(ctrl / dist)), compared through cosines (one turn costs 2 steps)."""
         dist = dist + 1e-9
         cos_err = (dx * math.cos(body) + dy * math.sin(body)) / dist
         r = np.minimum(1.0, ctrl / dist)
         cos_tol = np.minimum(_COS_12, np.sqrt(1.0 - r * r))
-        return n_dash + 2 * (cos_err < cos_tol)
+        return cos_err < cos_tol
 
     def shoot_course(self, i: int) -> tuple[float, float, float] | None:
         """ShootGenerator (§4.3): the best interception-free (target x, target y, first speed),
         or None when every course can be intercepted."""
-        best = self._shoot_search(i)
-        return None if best is None else best[0]
+        return self._shoot_search(i, want_any=False)[0]
 
     def _shoot_search(
-        self, i: int
-    ) -> tuple[tuple[float, float, float] | None, tuple[float, float, float]] | None:
+        self, i: int, *, want_any: bool
+    ) -> tuple[tuple[float, float, float] | None, tuple[float, float, float] | None]:
+        """(best interception-free course or None, best valid course ignoring interception if
+        ``want_any`` else None), each (target x, target y, first speed)."""
         bx, by, bvx, bvy = self.bx, self.by, self.bvx, self.bvy
         post = GOAL_HALF_WIDTH
         d_l = math.hypot(PITCH_HALF_LENGTH - bx, -post - by)
         d_r = math.hypot(PITCH_HALF_LENGTH - bx, post - by)
         y_l = -post + min(1.5, 0.6 + 0.042 * d_l)
         y_r = post - min(1.5, 0.6 + 0.042 * d_r)
-        ty = np.linspace(y_l, y_r, 25)[:, None]
+        # 25 target points, first speeds: plain floats, element by element as numpy would
+        # (np.linspace = arange * step + start with the last point = stop; np.minimum /
+        # np.maximum written as comparisons that keep the same operand)
+        step = (y_r - y_l) / 24
+        ty_l = [k * step + y_l for k in _K24] + [y_r]
         dx = PITCH_HALF_LENGTH - bx
-        dy = ty - by
-        d = np.sqrt(dx * dx + dy * dy)
-        ux = dx / d
-        uy = dy / d
         a_max = self._max_accel(i)
-        p = ux * bvx + uy * bvy
-        disc = p * p - (bvx * bvx + bvy * bvy) + a_max * a_max
-        s1 = np.where(disc >= 0, np.minimum(BALL_SPEED_MAX, p + np.sqrt(np.maximum(disc, 0))), 0)
-        v0 = np.minimum(np.maximum(np.maximum(0.06 * (d + 5.0), s1), 1.5), BALL_SPEED_MAX)
-        n_speeds = 1 + int((BALL_SPEED_MAX + 1e-9 - float(v0.min())) / 0.3)
-        speeds = v0 + _SHOOT_SPEED_STEPS[:n_speeds]  # +0.3 steps up to 3.0 (§4.3 item 2)
+        a_max2 = a_max * a_max
+        bv2 = bvx * bvx + bvy * bvy
+        sqrt = math.sqrt
+        d_l, ux_l, uy_l, s1_l, v0_l = [], [], [], [], []
+        for t_y in ty_l:
+            dy = t_y - by
+            dist = sqrt(dx * dx + dy * dy)
+            u_x = dx / dist
+            u_y = dy / dist
+            p = u_x * bvx + u_y * bvy
+            disc = p * p - bv2 + a_max2
+            if disc >= 0:
+                s1 = p + sqrt(disc)
+                s1 = s1 if s1 < BALL_SPEED_MAX else BALL_SPEED_MAX
+            else:
+                s1 = 0.0
+            v0 = 0.06 * (dist + 5.0)
+            v0 = s1 if s1 > v0 else v0
+            v0 = 1.5 if 1.5 > v0 else v0
+            v0 = BALL_SPEED_MAX if v0 > BALL_SPEED_MAX else v0
+            d_l.append(dist)
+            ux_l.append(u_x)
+            uy_l.append(u_y)
+            s1_l.append(s1)
+            v0_l.append(v0)
+        n_speeds = 1 + int((BALL_SPEED_MAX + 1e-9 - min(v0_l)) / 0.3)
+        steps = _SHOOT_SPEED_STEPS_F[:n_speeds]  # +0.3 steps up to 3.0 (§4.3 item 2)
+        raw = [[v0 + st for st in steps] for v0 in v0_l]
+        if not want_any:
+            # nearly every shot from afar can be intercepted: prove that course by course
+            # (early exits) before the vectorised search, which is needed only to rank
+            courses = [
+                (ux_l[r], uy_l[r], sp if sp <= BALL_SPEED_MAX else BALL_SPEED_MAX, d_l[r])
+                for r in range(25)
+                for sp in raw[r]
+                if sp <= BALL_SPEED_MAX + 1e-9
+            ]
+            if not any(self._courses_safe(courses, defender_zone=True, first_only=True)):
+                return None, None
+        ty = np.array(ty_l)[:, None]
+        d = np.array(d_l)[:, None]
+        ux = np.array(ux_l)[:, None]
+        uy = np.array(uy_l)[:, None]
+        s1 = np.array(s1_l)[:, None]
+        speeds = np.array(raw)
         in_range = speeds <= BALL_SPEED_MAX + 1e-9
         speeds = np.minimum(speeds, BALL_SPEED_MAX)
         valid, safe, g_never, d_never = self._course_check(ux, uy, speeds, d, defender_zone=True)
         valid &= in_range
         safe &= in_range
+        any_safe = bool(safe.any())
+        if not (any_safe or want_any):
+            return None, None  # nothing to rank
         score = 1.0 + 50.0 * (speeds <= s1 + 1e-9) + 100.0 * g_never + 100.0 * d_never
         g_angle = math.atan2(self.py[_GOALIE] - by, self.px[_GOALIE] - bx)
         delta = np.abs(np.remainder(np.arctan2(uy, ux) - g_angle + _PI, _TWO_PI) - _PI) / _DEG
@@ -1177,18 +1383,19 @@ class HfoSim:
         score = score * np.where(
             d > 8.0, np.exp(-(np.maximum(0.0, np.abs(ty) - 4.0) ** 2) / (2.0 * 5.51**2)), 1.0
         )
-        best_safe = None
-        if safe.any():
+        best_safe = best_any = None
+        if any_safe:
             k = int(np.argmax(np.where(safe, score, -1.0)))
             r, m = divmod(k, speeds.shape[1])
             best_safe = (PITCH_HALF_LENGTH, float(ty[r, 0]), float(speeds[r, m]))
-        k = int(np.argmax(np.where(valid, score, -1.0)))
-        r, m = divmod(k, speeds.shape[1])
-        best_any = (PITCH_HALF_LENGTH, float(ty[r, 0]), float(speeds[r, m]))
+        if want_any:
+            k = int(np.argmax(np.where(valid, score, -1.0)))
+            r, m = divmod(k, speeds.shape[1])
+            best_any = (PITCH_HALF_LENGTH, float(ty[r, 0]), float(speeds[r, m]))
         return best_safe, best_any
 
     def _shoot(self, i: int) -> tuple[int, float, float]:
-        best_safe, best_any = self._shoot_search(i)
+        best_safe, best_any = self._shoot_search(i, want_any=self.shoot_fallback != "stale")
         if best_safe is not None:
             course = best_safe
             self.stale_shot[i] = course
@@ -1196,6 +1403,7 @@ class HfoSim:
             # the empty-container dereference re-kicks the last non-empty course (§4.3 item 6)
             course = self.stale_shot[i]
         else:
+            assert best_any is not None
             course = best_any
         tx, ty, speed = course
         dx = tx - self.bx
@@ -1227,15 +1435,24 @@ class HfoSim:
         onside = qx <= self._offside_line() + 1.0 and qx >= self.bx - 25.0
         if onside and 6.0 <= d <= 40.0 and dx >= 0.0:
             rot = 1.085 / d
-            angs = np.array([0.0, rot, -rot]) + math.atan2(dy, dx)
-            ux = np.cos(angs)[:, None]
-            uy = np.sin(angs)[:, None]
-            speeds = np.array([[speed], [0.94 * speed], [0.94 * speed]])
-            dists = np.full((3, 1), d)
-            _, safe, _, _ = self._course_check(ux, uy, speeds, dists, defender_zone=False)
-            if safe.any():
-                ex = self.bx + ux[:, 0] * d
-                ey = self.by + uy[:, 0] * d
+            a = math.atan2(dy, dx)
+            angs = (0.0 + a, rot + a, -rot + a)
+            ux = [math.cos(v) for v in angs]
+            uy = [math.sin(v) for v in angs]
+            speeds = [speed, 0.94 * speed, 0.94 * speed]
+            safe = self._courses_safe(
+                [(ux[k], uy[k], speeds[k], d) for k in range(3)], defender_zone=False
+            )
+            n_safe = sum(safe)
+            if n_safe == 1:  # the only positive score of the argmax below
+                k = safe.index(True)
+                target = (ux[k], uy[k], speeds[k])
+            elif n_safe:
+                # numpy's hypot and power differ from math's in the last bits: kept as is
+                ux_a = np.array(ux)
+                uy_a = np.array(uy)
+                ex = self.bx + ux_a * d
+                ey = self.by + uy_a * d
                 opp_d = np.min(
                     [np.hypot(ex - self.px[k], ey - self.py[k]) for k in (_GOALIE, _DEFENDER)],
                     axis=0,
@@ -1245,20 +1462,128 @@ class HfoSim:
                     * 0.98 ** np.maximum(0.0, 30.0 - (ex - self.bx))
                     * 0.98 ** np.maximum(5.0, np.abs(ey - self.by))
                 )
-                k = int(np.argmax(np.where(safe[:, 0], score, -1.0)))
-                target = (float(ux[k, 0]), float(uy[k, 0]), float(speeds[k, 0]))
+                k = int(np.argmax(np.where(safe, score, -1.0)))
+                target = (ux[k], uy[k], speeds[k])
         return self._smart_kick(i, target[0], target[1], target[2], 0.96)
+
+    def _courses_safe(
+        self,
+        courses: Sequence[tuple[float, float, float, float]],
+        *,
+        defender_zone: bool,
+        first_only: bool = False,
+    ) -> list[bool]:
+        """:meth:`_course_check`'s ``safe`` for a few courses (unit x, unit y, first speed,
+        distance), one step at a time with an early exit at an interception (steps are
+        tried from the last: the goalie waits near the goal line); with ``first_only`` the
+        list ends at the first safe course.
+
+        n_b's logarithm is numpy's whenever math's could round it to another integer step.
+        """
+        bx, by = self.bx, self.by
+        px, py, pvx, pvy = self.px, self.py, self.pvx, self.pvy
+        g, dfn = _GOALIE, _DEFENDER
+        gx0, gy0, gvx, gvy = px[g], py[g], pvx[g], pvy[g]
+        dpx, dpy, dvx, dvy = px[dfn], py[dfn], pvx[dfn], pvy[dfn]
+        g_cb, g_sb = math.cos(self.body[g]), math.sin(self.body[g])
+        d_cb, d_sb = math.cos(self.body[dfn]), math.sin(self.body[dfn])
+        rel_x = dpx - bx
+        rel_y = dpy - by
+        zone_ok = not defender_zone or (dpx >= 6.0 and abs(dpy) <= PENALTY_AREA_HALF_WIDTH)
+        sqrt = math.sqrt
+        dxp = _DX_PAD_F
+        out = []
+        for u_x, u_y, speed, dist in courses:
+            ratio = 0.06 * dist / speed
+            if not ratio < 1.0:
+                out.append(False)  # invalid
+                continue
+            q = math.log(1.0 - ratio) / _LOG_DECAY
+            if abs(q - round(q)) < 1e-9:
+                q = float(np.log(np.float64(1.0 - ratio))) / _LOG_DECAY
+            n_b = math.ceil(q)
+            ahead = zone_ok and (rel_x * u_x + rel_y * u_y) >= 0.0
+            safe = True
+            for c in range((n_b if n_b < _HORIZON else _HORIZON) - 1, 0, -1):
+                fp = _FP[c]
+                travel = speed * _FB[c]
+                bxs = bx + u_x * travel
+                bys = by + u_y * travel
+                in_pa = bxs >= PENALTY_AREA_X and abs(bys) <= PENALTY_AREA_HALF_WIDTH
+                # goalie catches: steps <= c - 1 + in_pa
+                gdx = bxs - (gx0 + gvx * fp)
+                gdy = bys - (gy0 + gvy * fp)
+                gd = sqrt(gdx * gdx + gdy * gdy)
+                ctrl = CATCHABLE_AREA_LENGTH if in_pa else KICKABLE_AREA
+                k = c + _DX_OFF - 1 + in_pa
+                cover = gd - 0.9 * (ctrl + 0.15)
+                if cover <= dxp[k] and (
+                    cover <= dxp[k - 2] or not _turn_needed1(gdx, gdy, gd, ctrl, g_cb, g_sb)
+                ):
+                    safe = False
+                    break
+                if ahead:
+                    # defender intercepts: steps <= c - 1 or already within reach
+                    ddx = bxs - (dpx + dvx * fp)
+                    ddy = bys - (dpy + dvy * fp)
+                    dd = sqrt(ddx * ddx + ddy * ddy)
+                    if dd <= KICKABLE_AREA:
+                        safe = False
+                        break
+                    k = c + _DX_OFF - 1
+                    cover = dd - 0.8 * KICKABLE_AREA
+                    if cover <= dxp[k] and (
+                        cover <= dxp[k - 2]
+                        or not _turn_needed1(ddx, ddy, dd, KICKABLE_AREA, d_cb, d_sb)
+                    ):
+                        safe = False
+                        break
+            out.append(safe)
+            if safe and first_only:
+                break
+        return out
 
     # --- DRIBBLE (§4.5) ------------------------------------------------------------------------
 
-    def _field_value(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """agent2d SampleFieldEvaluator: x + max(0, 40 - goal distance) + 1e6 if can shoot."""
-        gd = np.sqrt((PITCH_HALF_LENGTH - x) ** 2 + y * y)
-        value = x + np.maximum(0.0, 40.0 - gd)
-        near = gd <= 17.0
-        if near.any():
-            value[near] += 1e6 * self._can_shoot_from(x[near], y[near])
-        return value
+    @staticmethod
+    def _field_base(x: float, y: float) -> tuple[float, bool]:
+        """agent2d SampleFieldEvaluator without the shot bonus: (x + max(0, 40 - goal
+        distance), within 17 m of the goal); the value adds 1e6 when `_can_shoot_at` too."""
+        dx = PITCH_HALF_LENGTH - x
+        gd = math.sqrt(dx * dx + y * y)
+        m = 40.0 - gd
+        return x + (m if m > 0.0 else 0.0), gd <= 17.0  # np.maximum(0, m) keeps 0.0 on -0.0
+
+    def _can_shoot_at(self, x: float, y: float) -> bool:
+        """:meth:`_can_shoot_from` for one point with math's trigonometry and early exits.
+
+        numpy's arctan2 / arcsin differ from math's in the last bits, so a gap within 1e-9 rad
+        of its margin (the two libraries disagree by ~1e-15) is decided by the numpy version.
+        """
+        sqrt, atan2 = math.sqrt, math.atan2
+        opps = []
+        for k, ctrl in ((_GOALIE, CATCHABLE_AREA_LENGTH), (_DEFENDER, KICKABLE_AREA)):
+            ox = self.px[k] - x
+            oy = self.py[k] - y
+            od = sqrt(ox * ox + oy * oy)
+            if od > 20.0:
+                continue  # clears every course
+            r = ctrl / (od if od >= 1e-9 else 1e-9)
+            opps.append((atan2(oy, ox), _DEG_20 + math.asin(1.0 if r > 1.0 else r)))
+        if not opps:
+            return True
+        dx = PITCH_HALF_LENGTH - x
+        for yc in _CAN_SHOOT_Y_F:
+            shot = atan2(yc - y, dx)
+            for phi, margin in opps:
+                gap = abs((shot - phi + _PI) % _TWO_PI - _PI)
+                if abs(gap - margin) < 1e-9:
+                    return bool(self._can_shoot_from(np.array([x]), np.array([y]))[0])
+                if gap < margin:
+                    break
+            else:
+                return True
+        return False
 
     def _can_shoot_from(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         """FieldAnalyzer::can_shoot_from: some course inside the posts (shrunk by 0.5 m) clears
@@ -1271,6 +1596,8 @@ class HfoSim:
             ox = self.px[k] - x
             oy = self.py[k] - y
             od = np.sqrt(ox * ox + oy * oy)
+            if (od > 20.0).all():
+                continue  # clears every course of every point
             margin = 20.0 * _DEG + np.arcsin(np.minimum(1.0, ctrl / np.maximum(od, 1e-9)))
             gap = np.abs(np.remainder(shot - np.arctan2(oy, ox) + _PI, _TWO_PI) - _PI)
             clear &= (od > 20.0) | (gap >= margin)
@@ -1284,56 +1611,146 @@ class HfoSim:
                 return pre
         x, y, vx, vy, body = self.px[i], self.py[i], self.pvx[i], self.pvy[i], self.body[i]
         bx, by, bvx, bvy = self.bx, self.by, self.bvx, self.bvy
+        sqrt, cos, sin = math.sqrt, math.cos, math.sin
         # --- turns after the kick cycle (speed decaying), at most 2; backward dirs dropped
-        s = math.sqrt(vx * vx + vy * vy) * PLAYER_DECAY
+        s = sqrt(vx * vx + vy * vy) * PLAYER_DECAY
         t1 = _PI / (1.0 + INERTIA_MOMENT * s) + 1e-9
         t2 = t1 + _PI / (1.0 + INERTIA_MOMENT * s * PLAYER_DECAY)
-        n_t = (_DR_ABS_REL > 1e-9).astype(np.int64) + (_DR_ABS_REL > t1) + (_DR_ABS_REL > t2)
-        ang = body + _DR_REL
-        ux = np.cos(ang)
-        uy = np.sin(ang)
-        ok = n_t < 3
-        if x < 16.0:
-            ok &= ux >= _COS_100
-        n = np.minimum(1 + n_t + _DR_ND, 60)  # cycles until the trap
-        fpn = _FP_NP[n]
-        tx = x + vx * fpn + _DR_AHEAD * ux
-        ty = y + vy * fpn + _DR_AHEAD * uy
-        fac = (1.0 - BALL_DECAY) / (1.0 - _BALL_DECAY_POW[n])
-        wx = (tx - bx) * fac
-        wy = (ty - by) * fac
         a_max = self._max_accel(i)
-        ok &= (np.abs(tx) <= 51.5) & (np.abs(ty) <= 33.0)
-        ok &= (wx - bvx) ** 2 + (wy - bvy) ** 2 <= a_max * a_max
-        ok &= wx * wx + wy * wy <= BALL_SPEED_MAX * BALL_SPEED_MAX
-        cx = bx + wx - x - vx
-        cy = by + wy - y - vy
-        ok &= cx * cx + cy * cy >= 0.485 * 0.485  # the kicked ball must not hit the kicker
-        limit = n + (tx < 30.0)
-        for k in (_GOALIE, _DEFENDER):
-            ox, oy = self.px[k], self.py[k]
-            if (ox - x) ** 2 + (oy - y) ** 2 > 400.0 or ox < bx - 4.0 or not ok.any():
+        a_max2 = a_max * a_max
+        own_half = x < 16.0
+        # --- candidates in the order direction k, then dash count 4, 3, 2 (argmax ties pick
+        # the first); each test in turn drops a candidate, as the vectorised mask would
+        cands = []  # (tx, ty, wx, wy, drift factor, interception step limit)
+        # the player's drift point after n cycles, x + vx * fp(n), per number of turns and
+        # dash count (the first two terms of tx, added in the same order)
+        drift = [
+            [(n, x + vx * fpn, y + vy * fpn, fpn, ahead, fac) for n, fpn, ahead, fac in row]
+            for row in _DR_STEPS
+        ]
+        for k in range(16):
+            abs_rel = _DR_ABS_REL16[k]
+            n_t = (abs_rel > 1e-9) + (abs_rel > t1) + (abs_rel > t2)
+            if n_t >= 3:
                 continue
-            ctrl: np.ndarray | float = KICKABLE_AREA
-            if k == _GOALIE:
-                ctrl = np.where(
-                    (tx >= PENALTY_AREA_X) & (np.abs(ty) <= PENALTY_AREA_HALF_WIDTH),
-                    CATCHABLE_AREA_LENGTH,
-                    KICKABLE_AREA,
-                )
-            ddx = tx - ox - self.pvx[k] * fpn
-            ddy = ty - oy - self.pvy[k] * fpn
-            dd = np.sqrt(ddx * ddx + ddy * ddy)
-            steps = self._steps(ddx, ddy, dd, ctrl, dd - 0.5 * ctrl - 0.2, self.body[k])
-            ok &= steps > limit
-        idx = np.flatnonzero(ok)
-        if idx.size:
-            value = self._field_value(tx[idx], ty[idx])
-            k = int(np.argmax(value))
-            if value[k] > self._field_value(np.array([bx]), np.array([by]))[0]:
-                c = idx[k]
-                return self._kick_to(i, float(wx[c]), float(wy[c]))
+            ang = body + _DR_REL16_F[k]
+            ux = cos(ang)
+            if own_half and not ux >= _COS_100:
+                continue
+            uy = sin(ang)
+            for n, drift_x, drift_y, fpn, ahead, fac in drift[n_t]:
+                tx = drift_x + ahead * ux
+                ty = drift_y + ahead * uy
+                if not (-51.5 <= tx <= 51.5 and -33.0 <= ty <= 33.0):  # |tx|, |ty| in bounds
+                    continue
+                wx = (tx - bx) * fac
+                wy = (ty - by) * fac
+                ex = wx - bvx
+                ey = wy - bvy
+                if not ex * ex + ey * ey <= a_max2:
+                    continue
+                if not wx * wx + wy * wy <= _BALL_SPEED_MAX2:
+                    continue
+                cx = bx + wx - x - vx
+                cy = by + wy - y - vy
+                if not cx * cx + cy * cy >= _DR_CLEAR2:  # the kicked ball must not hit the kicker
+                    continue
+                cands.append((tx, ty, wx, wy, fpn, n + (tx < 30.0)))
+        px, py = self.px, self.py
+        for k in (_GOALIE, _DEFENDER):
+            ox, oy = px[k], py[k]
+            if (ox - x) ** 2 + (oy - y) ** 2 > 400.0 or ox < bx - 4.0 or not cands:
+                continue
+            cands = self._dribble_safe(k, cands)
+        if cands:
+            # the first candidate of the largest field value; a shot bonus (+1e6) outweighs
+            # any position, so the shot test runs near the goal only, best value first, until
+            # one candidate can shoot (ties keep the lower index, as argmax does)
+            # field values without the shot bonus (`_field_base`, inlined)
+            bases = []
+            near = []
+            for c in range(len(cands)):
+                tx, ty = cands[c][0], cands[c][1]
+                gdx = PITCH_HALF_LENGTH - tx
+                gd = sqrt(gdx * gdx + ty * ty)
+                m = 40.0 - gd
+                bases.append(tx + (m if m > 0.0 else 0.0))
+                if gd <= 17.0:
+                    near.append(c)
+            here, here_near = self._field_base(bx, by)
+            # argmax = the first index of the maximum: max() keeps the first of equal values
+            if len(near) > 2:
+                # many shot tests: one vectorised call for all of them (and the ball's)
+                xs = [cands[c][0] for c in near] + [bx]
+                ys = [cands[c][1] for c in near] + [by]
+                shoots = self._can_shoot_from(np.array(xs), np.array(ys)).tolist()
+                values = bases[:]
+                for c, can in zip(near, shoots, strict=False):
+                    values[c] += 1e6 if can else 0.0
+                if here_near:
+                    here += 1e6 if shoots[-1] else 0.0
+                best_value = max(values)
+                best = values.index(best_value)
+            else:
+                # few: test near the goal only, best value first, until one candidate can
+                # shoot (its +1e6 outweighs any position; ties keep the lower index)
+                near.sort(key=lambda c: (-(bases[c] + 1e6), c))
+                best = -1
+                for c in near:
+                    if self._can_shoot_at(cands[c][0], cands[c][1]):
+                        best = c
+                        best_value = bases[c] + 1e6
+                        break
+                if best < 0:
+                    best_value = max(bases)
+                    best = bases.index(best_value)
+                if here_near and best_value > here and not best_value > here + 1e6:
+                    here += 1e6 if self._can_shoot_at(bx, by) else 0.0
+            if best_value > here:
+                return self._kick_to(i, cands[best][2], cands[best][3])
         return self._hold(i, (_GOALIE, _DEFENDER))
+
+    def _dribble_safe(
+        self, k: int, cands: list[tuple[float, float, float, float, float, int]]
+    ) -> list[tuple[float, float, float, float, float, int]]:
+        """The dribble candidates opponent k cannot reach before the trap: its steps to the
+        trap point, n_dash + 2 * turn (:meth:`_turn_needed`; the goalie's control radius is the
+        catch area inside the penalty area), must exceed the candidate's step limit."""
+        ox, oy, ovx, ovy = self.px[k], self.py[k], self.pvx[k], self.pvy[k]
+        cb = math.cos(self.body[k])
+        sb = math.sin(self.body[k])
+        goalie = k == _GOALIE
+        sqrt = math.sqrt
+        dash_d = _DASH_D
+        keep = []
+        for cand in cands:
+            tx, ty, _, _, fpn, limit = cand
+            ctrl = KICKABLE_AREA
+            if goalie and tx >= PENALTY_AREA_X and abs(ty) <= PENALTY_AREA_HALF_WIDTH:
+                ctrl = CATCHABLE_AREA_LENGTH
+            ddx = tx - ox - ovx * fpn
+            ddy = ty - oy - ovy * fpn
+            dd = sqrt(ddx * ddx + ddy * ddy)
+            # n_dash + 2 * turn, one element at a time (np.minimum(a, b) picks b only when b < a);
+            # n_dash > limit already decides (n_dash = bisect_left(dash_d, cover))
+            cover = dd - 0.5 * ctrl - 0.2
+            if cover > dash_d[limit]:
+                keep.append(cand)
+                continue
+            n_dash = bisect_left(dash_d, cover)
+            if n_dash + 2 <= limit:
+                continue
+            dist = dd + 1e-9
+            cos_err = (ddx * cb + ddy * sb) / dist
+            r = ctrl / dist
+            if r > 1.0:
+                r = 1.0
+            cos_tol = sqrt(1.0 - r * r)
+            if cos_tol > _COS_12:
+                cos_tol = _COS_12
+            if n_dash + 2 * (cos_err < cos_tol) > limit:
+                keep.append(cand)
+        return keep
 
     def _dribble_preprocess(self, i: int) -> tuple[int, float, float] | None:
         """agent2d doPreprocess (§4.5), used only with dribble_preprocess_wins=True."""
@@ -1387,6 +1804,7 @@ class HfoSim:
         """RoleGoalie (§5.1): catch, chase, tackle, else the basic position."""
         g = _GOALIE
         r = self._reach
+        kick = self._kick
         d = self._dball[g]
         bx, by = self.bx, self.by
         if (
@@ -1395,14 +1813,15 @@ class HfoSim:
             and self.since_catch > CATCH_BAN_CYCLES
         ):
             return (_C_CATCH, 0.0, 0.0)
-        self_min = r[g]
-        mate_min = r[_DEFENDER]
-        opp_min = min(r[0], r[1])
-        nbx = bx + self.bvx
-        nby = by + self.bvy
+        r0, r1, self_min, mate_min = r
+        opp_min = r1 if r1 < r0 else r0
         chase = False
         if self_min < _NEVER:
-            if nbx > PITCH_HALF_LENGTH - 8.0 and abs(nby) < 10.01 and not self._kick[_DEFENDER]:
+            if (
+                bx + self.bvx > PITCH_HALF_LENGTH - 8.0
+                and abs(by + self.bvy) < 10.01
+                and not kick[_DEFENDER]
+            ):
                 chase = (d < 3.0 and self_min <= 3) or not (self_min > opp_min + 3 and opp_min < 7)
             if not chase and self_min < opp_min:
                 chase = (
@@ -1418,68 +1837,75 @@ class HfoSim:
                     and ix <= PITCH_HALF_LENGTH
                     and opp_min > self_min - 2
                 ):
-                    gd = math.hypot(ix - self.px[g], iy - self.py[g])
-                    chase = all(
-                        math.hypot(ix - self.px[k], iy - self.py[k]) > gd - 2.0 for k in (0, 1)
+                    px, py = self.px, self.py
+                    hypot = math.hypot
+                    gd = hypot(ix - px[g], iy - py[g])
+                    chase = hypot(ix - px[0], iy - py[0]) > gd - 2.0 and (
+                        hypot(ix - px[1], iy - py[1]) > gd - 2.0
                     )
         if chase:
             return self._intercept(g)
-        if (self._kick[0] or self._kick[1]) and self.tackle_probability(g, False) >= 0.8:
+        if (kick[0] or kick[1]) and self.tackle_probability(g, False) >= 0.8:
             return self._clear_tackle(g, False)
         # --- basic position
-        if self._kick[0] or self._kick[1] or self._kick[_DEFENDER]:
+        if kick[0] or kick[1] or kick[_DEFENDER]:
             ball_t = 0
         else:
-            ball_t = min(mate_min, opp_min)
+            ball_t = opp_min if opp_min < mate_min else mate_min
         b_x, b_y = self._ball_at(ball_t)
         side = 1.0 if b_y >= 0.0 else -1.0
         post_y = side * GOAL_HALF_WIDTH
         if (
             abs(b_y) > 10.01
-            and abs(math.atan2(PITCH_HALF_LENGTH - b_x, abs(b_y) - GOAL_HALF_WIDTH)) <= 50.0 * _DEG
+            and abs(math.atan2(PITCH_HALF_LENGTH - b_x, abs(b_y) - GOAL_HALF_WIDTH)) <= _DEG_50
         ):
             tx, ty = 51.5, post_y
         elif b_x > 44.5 and abs(b_y) > 9.01:
             tx, ty = 49.8, side * 6.91
         else:
-            fx, fy = self._ball_at(min(ball_t, 5))
+            fx, fy = self._ball_at(5 if 5 < ball_t else ball_t)
             denom = 59.5 - fx
             yy = fy * (59.5 - 49.8) / denom if denom > 1e-6 else fy
-            tx, ty = 49.8, max(-6.51, min(6.51, yy))
+            yy = yy if yy < 6.51 else 6.51  # max(-6.51, min(6.51, yy))
+            tx, ty = 49.8, (yy if yy > -6.51 else -6.51)
         power = 100.0 if abs(tx - self.px[g]) > 3.0 else 60.0
         cmd = self._go_to(g, tx, ty, 0.5, power)
-        return self._turn_to(g, self.bx, self.by) if cmd is None else cmd
+        return self._turn_to(g, bx, by) if cmd is None else cmd
 
     def _defender_cmd(self) -> tuple[int, float, float]:
         """RoleCenterBack (§5.2): hold its ball, tackle, intercept, else the formation."""
         j = _DEFENDER
-        if self._kick[j]:
+        kick = self._kick
+        if kick[j]:
             return self._hold(j, (0, 1))
         r = self._reach
-        self_min = r[j]
-        mate_min = r[_GOALIE]
-        opp_min = min(r[0], r[1])
-        foul = not _in_penalty_area(self.bx, self.by, -0.5)
-        if self._dball[j] < TACKLE_DIST and (
-            self._kick[0]
-            or self._kick[1]
-            or self._ball_to_own_goal()
-            or opp_min + 3 < min(self_min, mate_min)
-        ):
-            if self.tackle_probability(j, foul) >= 0.8:
+        r0, r1, mate_min, self_min = r
+        opp_min = r1 if r1 < r0 else r0
+        bx, by = self.bx, self.by
+        dball = self._dball[j]
+        if dball < TACKLE_DIST:
+            foul = not _in_penalty_area(bx, by, -0.5)
+            if (
+                kick[0]
+                or kick[1]
+                or self._ball_to_own_goal()
+                or opp_min + 3 < (mate_min if mate_min < self_min else self_min)
+            ) and self.tackle_probability(j, foul) >= 0.8:
                 return self._clear_tackle(j, foul)
         if (
             self_min < _NEVER
-            and not self._kick[_GOALIE]
+            and not kick[_GOALIE]
             and (self_min <= 3 or (self_min <= mate_min and self_min < opp_min + 3))
         ):
             return self._intercept(j)
         bsx, bsy = self._ball_at(min(r))
         hx, hy = _defender_home(bsx, bsy)
-        hx = min(hx, PITCH_HALF_LENGTH - 1.0)
-        power = 100.0 if self.bx > self.px[j] else 76.5
-        cmd = self._go_to(j, hx, hy, max(1.0, 0.1 * self._dball[j]), power)
-        return self._turn_to(j, self.bx, self.by) if cmd is None else cmd
+        if PITCH_HALF_LENGTH - 1.0 < hx:
+            hx = PITCH_HALF_LENGTH - 1.0
+        power = 100.0 if bx > self.px[j] else 76.5
+        thr = 0.1 * dball
+        cmd = self._go_to(j, hx, hy, thr if thr > 1.0 else 1.0, power)
+        return self._turn_to(j, bx, by) if cmd is None else cmd
 
     # ------------------------------------------------------------------------------------------
     # features (S§2.4, §3)
@@ -1491,65 +1917,73 @@ class HfoSim:
         bx, by = self.bx, self.by
         sqrt = math.sqrt
         atan2 = math.atan2
-        gx, gy = px[_GOALIE], py[_GOALIE]
-        dfx, dfy = px[_DEFENDER], py[_DEFENDER]
-        sx_scale = 2.0 / (X_MAX - X_MIN)
-        d_scale = 2.0 / MAX_R
-        nx = [_clip1((v - X_MIN) * sx_scale - 1.0) for v in px]
-        ny = [_clip1(v / Y_MAX) for v in py]
-        nbx = _clip1((bx - X_MIN) * sx_scale - 1.0)
-        nby = _clip1(by / Y_MAX)
-        # per attacker: distances to goalie / defender, goal opening, closest opponent
-        d_g = [0.0, 0.0]
-        d_d = [0.0, 0.0]
-        goal_open = [0.0, 0.0]
-        for i in (0, 1):
-            x, y = px[i], py[i]
-            d_g[i] = sqrt((gx - x) ** 2 + (gy - y) ** 2)
-            d_d[i] = sqrt((dfx - x) ** 2 + (dfy - y) ** 2)
-            goal_open[i] = _open_angle2(
-                x,
-                y,
-                atan2(-GOAL_HALF_WIDTH - y, PITCH_HALF_LENGTH - x),
-                atan2(GOAL_HALF_WIDTH - y, PITCH_HALF_LENGTH - x),
-                gx,
-                gy,
-                d_g[i],
-                dfx,
-                dfy,
-                d_d[i],
-                1e9,
+        x0, x1, gx, dfx = px
+        y0, y1, gy, dfy = py
+        # normalised positions (clipped to [-1, 1] as _clip1 does)
+        nx = []
+        for v in px:
+            v = (v - X_MIN) * _X_SCALE - 1.0
+            nx.append(-1.0 if v < -1.0 else (1.0 if v > 1.0 else v))
+        ny = []
+        for v in py:
+            v = v / Y_MAX
+            ny.append(-1.0 if v < -1.0 else (1.0 if v > 1.0 else v))
+        v = (bx - X_MIN) * _X_SCALE - 1.0
+        nbx = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+        v = by / Y_MAX
+        nby = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+        # per attacker: distances to goalie / defender, the two blockers' angular cuts
+        # phi -+ atan(OPEN_HALF_WIDTH / d) (shared by the goal opening and the pass opening),
+        # goal opening (every blocker counts: max_d = 1e9), closest opponent
+        geo = []
+        for x, y in ((x0, y0), (x1, y1)):
+            dg = sqrt((gx - x) ** 2 + (gy - y) ** 2)
+            dd = sqrt((dfx - x) ** 2 + (dfy - y) ** 2)
+            phi = atan2(gy - y, gx - x)
+            h = atan2(OPEN_HALF_WIDTH, dg)
+            lo_g, hi_g = phi - h, phi + h
+            phi = atan2(dfy - y, dfx - x)
+            h = atan2(OPEN_HALF_WIDTH, dd)
+            lo_d, hi_d = phi - h, phi + h
+            dgx = PITCH_HALF_LENGTH - x
+            goal_open = _largest_gap2(
+                atan2(-GOAL_HALF_WIDTH - y, dgx),
+                atan2(GOAL_HALF_WIDTH - y, dgx),
+                lo_g if dg < 1e9 else _INF,
+                hi_g if dg < 1e9 else _INF,
+                lo_d if dd < 1e9 else _INF,
+                hi_d if dd < 1e9 else _INF,
             )
-        closest = [_clip1(min(d_g[i], d_d[i]) * d_scale - 1.0) for i in (0, 1)]
-        open_n = [2.0 * a / _PI - 1.0 for a in goal_open]
-        ck = CLIENT_KICKABLE * CLIENT_KICKABLE
+            v = (dg if dg <= dd else dd) * _D_SCALE - 1.0  # min(dg, dd) picks dg on a tie
+            closest = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+            geo.append((dg, dd, lo_g, hi_g, lo_d, hi_d, 2.0 * goal_open / _PI - 1.0, closest))
+        ck = _CLIENT_KICKABLE2
         out: list[float] = []
         for i in (0, 1):
             j = 1 - i
             x, y = px[i], py[i]
+            dg, dd, lo_g, hi_g, lo_d, hi_d, open_i, closest_i = geo[i]
             dgx = PITCH_HALF_LENGTH - x
             tdx = px[j] - x
             tdy = py[j] - y
             tm_ang = atan2(tdy, tdx)
-            pass_open = _open_angle2(
-                x,
-                y,
+            max_d = sqrt(tdx * tdx + tdy * tdy)
+            pass_open = _largest_gap2(
                 tm_ang - _PI / 4,
                 tm_ang + _PI / 4,
-                gx,
-                gy,
-                d_g[i],
-                dfx,
-                dfy,
-                d_d[i],
-                sqrt(tdx * tdx + tdy * tdy),
+                lo_g if dg < max_d else _INF,
+                hi_g if dg < max_d else _INF,
+                lo_d if dd < max_d else _INF,
+                hi_d if dd < max_d else _INF,
             )
             if pass_open > _PI / 2:
                 pass_open = _PI / 2
-            if d_g[i] <= d_d[i]:
+            if dg <= dd:
                 first, second = _GOALIE, _DEFENDER
             else:
                 first, second = _DEFENDER, _GOALIE
+            v = sqrt(dgx * dgx + y * y) * _D_SCALE - 1.0
+            geo_j = geo[j]
             out += (
                 nx[i],
                 ny[i],
@@ -1557,22 +1991,22 @@ class HfoSim:
                 nbx,
                 nby,
                 1.0 if (bx - x) ** 2 + (by - y) ** 2 < ck else -1.0,
-                _clip1(sqrt(dgx * dgx + y * y) * d_scale - 1.0),
+                -1.0 if v < -1.0 else (1.0 if v > 1.0 else v),
                 atan2(-y, dgx) / _PI,
-                open_n[i],
-                closest[i],
-                open_n[j],
-                closest[j],
+                open_i,
+                closest_i,
+                geo_j[6],
+                geo_j[7],
                 2.0 * pass_open / _PI - 1.0,
                 nx[j],
                 ny[j],
-                float(UNUMS[j]),
+                _UNUMS_F[j],
                 nx[first],
                 ny[first],
-                float(UNUMS[first]),
+                _UNUMS_F[first],
                 nx[second],
                 ny[second],
-                float(UNUMS[second]),
+                _UNUMS_F[second],
                 1.0 if self.last_ok[i] else -1.0,
                 2.0 * self.stamina[i] / STAMINA_MAX - 1.0,
             )
