@@ -628,6 +628,13 @@ class ReuseVariant(str, Enum):
     zhu = "zhu"
 
 
+class DecayPer(str, Enum):
+    """What the reuse decay γ counts."""
+
+    episode = "episode"
+    follow = "follow"
+
+
 class TeacherMode(str, Enum):
     """Who advises: the teacher network, or its distilled tree alone."""
 
@@ -690,6 +697,14 @@ def advise_cmd(
         float,
         typer.Option("--decay", min=0.0, max=1.0, help="Reuse decay γ (reuse w.p. γ^episode)."),
     ] = 1.0,
+    decay_per: Annotated[
+        DecayPer,
+        typer.Option(
+            "--decay-per",
+            help="What γ counts: training episodes (paper) or each agent's follows of its "
+            "internal model (the original HFO code: --decay 0.997 --decay-per follow).",
+        ),
+    ] = DecayPer.episode,
     threshold: Annotated[
         float | None,
         typer.Option(
@@ -731,6 +746,7 @@ def advise_cmd(
         budget=budget,
         threshold=threshold,
         reuse_decay=decay,
+        reuse_decay_per=decay_per.value,
         eval_every=eval_every,
         eval_episodes=eval_episodes,
         teacher_mode=teacher_mode.value,

@@ -247,3 +247,12 @@ def test_plot_curves_writes_png_and_the_plotted_numbers(store: ArtifactStore, tm
         and bad.stderr.strip()
         == "error: 'out' must be a .png path; got " + repr(str(tmp_path / "x.jpg")) + "."
     )
+
+
+def test_reuse_decay_per_follow_is_stored_only_when_chosen() -> None:
+    # the default ("episode") stays out of the stored config, so older run ids are unchanged
+    assert "reuse_decay_per" not in AdviseConfig().to_dict("4room", "coma")
+    doc = AdviseConfig(reuse_decay=0.997, reuse_decay_per="follow").to_dict("hfo", "sarsa")
+    assert doc["reuse_decay_per"] == "follow" and doc["reuse_decay"] == 0.997
+    with pytest.raises(ConfigError, match="'reuse_decay_per' must be one of episode, follow"):
+        AdviseConfig(reuse_decay_per="cycle")

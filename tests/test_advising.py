@@ -234,6 +234,26 @@ def test_reuse_decay_gamma_j() -> None:
     )
 
 
+def test_reuse_decay_per_follow_multiplies_each_agents_probability_at_each_follow() -> None:
+    # γ = 0 per follow: each agent follows its internal model exactly once (p = 1, then 0),
+    # over all training episodes; the other steps go to the teacher
+    student = _student(config=StudentConfig(reuse_decay=0.0, reuse_decay_per="follow"))
+    teacher = _teacher(budget=10_000)
+    log = _Log()
+    for j in range(3):
+        _episode(student, teacher, episode_idx=j, log=log)
+    reuse = log.of("Reuse")
+    assert sorted(r.agent for r in reuse) == ["engineer", "medic"]
+    assert student.follow_p == [0.0, 0.0] and student.reuse_probability(2) == 1.0
+    # γ = 0.5: p halves per follow of that agent, whatever the episode
+    half = _student(config=StudentConfig(reuse_decay=0.5, reuse_decay_per="follow"))
+    _episode(half, _teacher(budget=10_000))
+    assert half.follow_p == [0.5 ** half.n_reuse[0], 0.5 ** half.n_reuse[1]]
+    assert sum(half.n_reuse) > 2
+    with pytest.raises(ConfigError, match="'reuse_decay_per' must be one of episode, follow"):
+        StudentConfig(reuse_decay_per="step")
+
+
 def test_aa_advises_without_explanations_or_memory() -> None:
     student, teacher, log = _student("aa"), _teacher(budget=7, explain=False), _Log()
     res = _episode(student, teacher, log=log)

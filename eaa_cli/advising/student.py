@@ -33,7 +33,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -113,6 +113,11 @@ class StudentConfig:
     reuse_decay: float = 1.0
     """reuse decay γ (paper Alg. 1): reuse with probability γ^j in training episode j; 1.0 = never
     decay (the original's decay_ratio)"""
+    reuse_decay_per: Literal["episode", "follow"] = "episode"
+    """what γ counts: "episode" = γ^j in training episode j (paper Alg. 1); "follow" = each agent
+    reuses with probability p, starting at 1 and multiplied by γ after each of its training
+    follows (the original HFO code's follow_dt_prob, γ = 0.997 there; spec/pacman_hfo_original.md
+    §2.9)"""
     legacy_ask_only_before_first_tree: bool = False
     """consult the teacher only while no internal model was built (the shipped EAA.py, spec §5.7)"""
     legacy_rebuild_every: int | None = None
@@ -125,6 +130,10 @@ class StudentConfig:
         g = self.reuse_decay
         if isinstance(g, bool) or not isinstance(g, (int, float)) or not 0.0 <= g <= 1.0:
             raise ConfigError(f"'reuse_decay' must be a float in [0, 1]; got {g!r}.")
+        if self.reuse_decay_per not in ("episode", "follow"):
+            raise ConfigError(
+                f"'reuse_decay_per' must be one of episode, follow; got {self.reuse_decay_per!r}."
+            )
         n = self.legacy_rebuild_every
         if n is not None and (not is_int(n) or n < 1):
             raise ConfigError(f"'legacy_rebuild_every' must be None or an int >= 1; got {n!r}.")
@@ -180,6 +189,7 @@ class Student:
         self.n_explanations = [0] * n
         """explanations attached to training advice (received)"""
         self.n_reuse = [0] * n
+        self.follow_p = [1.0] * n  # per-agent reuse probability (reuse_decay_per = "follow")
         self.n_reject = [0] * n
         """advice (or branches) rejected by reflection"""
         self._kept: list[list[tuple[DecisionPath, int]]] = [[] for _ in range(n)]  # legacy rebuild
@@ -193,7 +203,9 @@ class Student:
         return [m.n_nodes for m in self.models]
 
     def reuse_probability(self, episode_idx: int) -> float:
-        """γ^j for training episode j (0-based)."""
+        """γ^j for training episode j (0-based); 1.0 when γ counts follows instead."""
+        if self.config.reuse_decay_per == "follow":
+            return 1.0
         return float(self.config.reuse_decay**episode_idx)
 
     def _store(self, agent_idx: int, explanation: DecisionPath, action: int) -> None:
@@ -270,6 +282,7 @@ def run_training_episode(
     rec = learner.online_recorder(limit)
     epsilon = rec.epsilon
     reuse_p = student.reuse_probability(episode_idx)
+    per_follow = cfg.reuse_decay_per == "follow"
     needs_x = models is not None or (teacher is not None and teacher.tree is not None)
     counts = [0, 0, 0, 0]  # advice, explanations, reuse, rejections
     reflection = student.reflection
@@ -359,7 +372,10 @@ def run_training_episode(
                             continue
                         action = UNDECIDED  # the branch is not followed; go on to (b)
                 if action != UNDECIDED and masks[i, action] > 0:
-                    if reuse_p >= 1.0 or rng.random() < reuse_p:
+                    p = student.follow_p[i] if per_follow else reuse_p
+                    if p >= 1.0 or rng.random() < p:
+                        if per_follow:
+                            student.follow_p[i] *= cfg.reuse_decay
                         _reuse(
                             student,
                             i,

@@ -149,6 +149,9 @@ class AdviseConfig:
     """alternative heuristic period k; None = per env family (USAR 4, Pacman 5)"""
     reuse_decay: float = 1.0
     """reuse decay γ (paper Alg. 1); 1.0 = never decay"""
+    reuse_decay_per: Literal["episode", "follow"] = "episode"
+    """what γ counts: training episodes (paper Alg. 1) or each agent's internal-model follows
+    (the original HFO code, γ = 0.997)"""
     eval_every: int | None = None
     """training episodes between evaluations; None = max(1, episodes // 200)"""
     eval_episodes: int = 20
@@ -212,6 +215,10 @@ class AdviseConfig:
                 f"'reuse_variant' must be one of {', '.join(REUSE_VARIANTS)}; "
                 f"got {self.reuse_variant!r}."
             )
+        if self.reuse_decay_per not in ("episode", "follow"):
+            raise ConfigError(
+                f"'reuse_decay_per' must be one of episode, follow; got {self.reuse_decay_per!r}."
+            )
         if self.reuse_variant == "zhu" and self.method == "qchange":
             raise ConfigError(
                 "Zhu's Q-change needs a per-step TD update, which COMA and PPO do not make; use "
@@ -246,6 +253,8 @@ class AdviseConfig:
         method = METHODS.get(self.method)
         if method.reuse_rule is None:
             doc.pop("reuse_variant")  # only memory-based runs have one (older ids unchanged)
+        if self.reuse_decay_per == "episode":
+            doc.pop("reuse_decay_per")  # the default, absent from older ids
         if method.reuse_rule is not None or method.random_actions or self.method == LTT_METHOD:
             doc["heuristic"] = None  # these ask (or act) by their own rule, not a heuristic
         return doc
@@ -266,6 +275,7 @@ class AdviseConfig:
         """The student's per-step switches."""
         return StudentConfig(
             reuse_decay=self.reuse_decay,
+            reuse_decay_per=self.reuse_decay_per,
             legacy_ask_only_before_first_tree=self.legacy_ask_only_before_first_tree,
             legacy_rebuild_every=self.legacy_rebuild_every,
             legacy_teacher_epsilon=self.legacy_teacher_epsilon,
