@@ -1068,6 +1068,15 @@ class ArtifactStore:
         shutil.rmtree(self._scratch_dir(build.id), ignore_errors=True)
         return self._with_names(Manifest.from_json(text), self._names_by_id())
 
+    def finish(self, build: Build, name: str | None = None) -> Manifest:
+        """The manifest of a finished (or reused) ``build``, after pointing ``name`` at it."""
+        manifest = build.manifest
+        assert manifest is not None, "finish() is called after the build's with-block"
+        if name:
+            self.set_name(name, manifest.id)
+            manifest = self.resolve(manifest.id)
+        return manifest
+
     def set_name(self, name: str, artifact_id: str) -> None:
         """Point the alias ``name`` at an artefact (any ref :meth:`resolve` takes); may re-point.
 

@@ -224,6 +224,7 @@ __all__ = [
     "NOOP",
     "HfoConfig",
     "HfoEnv",
+    "HfoInterface",
     "HfoState",
     "HfoStatus",
     "render_text",
@@ -430,18 +431,13 @@ class HfoConfig:
 # ----------------------------------------------------------------------------------------------
 
 
-class HfoEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):
-    """HFO 2v2 offense as a PettingZoo ``ParallelEnv`` (see the module docstring).
+class HfoInterface(ParallelEnv[str, dict[str, NDArray[Any]], int]):
+    """What both backends of ``hfo-2v2`` share: agents, spaces, names, and the PettingZoo
+    ``reset`` / ``step`` / ``render`` over the backend's ``reset_arrays`` / ``step_arrays``.
 
-    The PettingZoo methods ``reset`` / ``step`` wrap the array fast path ``reset_arrays`` /
-    ``step_arrays``, which training loops should call directly. One step is one server cycle.
-
-    Examples
-    --------
-    >>> env = HfoEnv(HfoConfig())
-    >>> obs, masks = env.reset_arrays(seed=0)
-    >>> obs.shape, masks.shape, env.state().shape
-    ((2, 24), (2, 5), (48,))
+    A backend (``HfoEnv``, the simulator; ``hfo_server.HfoServerEnv``, a running server) calls
+    :meth:`_init_interface` first in its ``__init__`` and provides ``reset_arrays``,
+    ``step_arrays``, ``state``, ``snapshot``, ``cycle``, ``status`` and ``np_random``.
     """
 
     metadata = {
@@ -451,23 +447,7 @@ class HfoEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):
         "render_fps": 10,
     }
 
-    def __new__(cls, config: HfoConfig | None = None, *, render_mode: str | None = None) -> Any:
-        """``HfoEnv(config)`` with ``config.backend == "server"`` builds an ``HfoServerEnv``.
-
-        The registry's entry point (``eaa_cli.envs.hfo:HfoEnv``) and every ``HfoEnv(config)``
-        call thus reach the real-server adapter unchanged; that class has this one's interface
-        but is not a subclass, so Python does not run ``HfoEnv.__init__`` on it.
-        """
-        if cls is HfoEnv and isinstance(config, HfoConfig) and config.backend == "server":
-            from eaa_cli.envs.hfo_server import HfoServerEnv
-
-            return HfoServerEnv(config, render_mode=render_mode)
-        return super().__new__(cls)
-
-    def __init__(self, config: HfoConfig | None = None, *, render_mode: str | None = None) -> None:
-        config = HfoConfig() if config is None else config
-        if not isinstance(config, HfoConfig):
-            raise ConfigError(f"'config' must be an HfoConfig; got {type(config).__name__}.")
+    def _init_interface(self, config: HfoConfig, render_mode: str | None) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"'render_mode' must be None or 'ansi'; got {render_mode!r}.")
         self.config = config
@@ -478,7 +458,6 @@ class HfoEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):
         self.obs_dim: int = N_FEATURES
         self.state_dim: int = 2 * N_FEATURES
         self.unums: tuple[int, int] = (UNUMS[0], UNUMS[1])
-
         # one space object per agent, built once (parallel_api_test checks identity)
         self._observation_spaces = {
             agent: spaces.Dict(
@@ -493,36 +472,8 @@ class HfoEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):
         self.state_space = spaces.Box(
             np.tile(_OBS_LOW, 2), np.tile(_OBS_HIGH, 2), (self.state_dim,), np.float32
         )
-
-        self._np_random: np.random.Generator | None = None
-        self.np_random_seed: int | None = None
-        self._sim = HfoSim(
-            episode_limit=config.episode_limit,
-            untouched_limit=config.untouched_limit,
-            shoot_fallback=config.shoot_fallback,
-            dribble_preprocess_wins=config.dribble_preprocess_wins,
-            noise=config.noise,
-            rng=self.np_random,
-        )
-        self._obs = np.zeros((2, N_FEATURES), np.float32)
         self._needs_reset = True
         self._has_reset = False
-
-    # ------------------------------------------------------------------------------------------
-    # descriptive attributes
-    # ------------------------------------------------------------------------------------------
-
-    @property
-    def np_random(self) -> np.random.Generator:
-        """The env's generator (unseeded on first use; re-seeded by ``reset(seed)``)."""
-        if self._np_random is None:
-            self._np_random, self.np_random_seed = seeding.np_random()
-        return self._np_random
-
-    @np_random.setter
-    def np_random(self, value: np.random.Generator) -> None:
-        self._np_random = value
-        self._sim.set_rng(value)
 
     @property
     def feature_names(self) -> tuple[str, ...]:
@@ -544,6 +495,143 @@ class HfoEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):
         """HFO's action constant for each action index (SHOOT 9, DRIBBLE 11, PASS 10, ...)."""
         return HFO_ACTION_IDS
 
+    def observation_space(self, agent: str) -> spaces.Dict:
+        """``Dict(observation=Box((24,), float32), action_mask=Box(0, 1, (5,), int8))``."""
+        return self._observation_spaces[agent]
+
+    def action_space(self, agent: str) -> spaces.Discrete:
+        """``Discrete(5)``."""
+        return self._action_spaces[agent]
+
+    # ------------------------------------------------------------------------------------------
+    # PettingZoo API (thin wrappers over the backend's fast path)
+    # ------------------------------------------------------------------------------------------
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, dict[str, NDArray[Any]]], dict[str, dict[str, int]]]:
+        """Start a trial; returns per-agent ``{"observation", "action_mask"}`` dicts, infos."""
+        obs, masks = self.reset_arrays(seed)
+        return self._obs_dicts(obs, masks), self._infos(int(HfoStatus.IN_GAME))
+
+    def step(
+        self, actions: dict[str, int]
+    ) -> tuple[
+        dict[str, dict[str, NDArray[Any]]],
+        dict[str, float],
+        dict[str, bool],
+        dict[str, bool],
+        dict[str, dict[str, int]],
+    ]:
+        """Step both agents one cycle; returns obs, rewards, terminations, truncations, infos."""
+        assert self.agents, "Call reset before step (the episode ended)."
+        agents = self.agents
+        missing = [a for a in agents if a not in actions]
+        assert not missing, f"[{self.cycle}] no action for {missing}"
+        obs, masks, reward, terminated, truncated, info = self.step_arrays(
+            (actions[AGENTS[0]], actions[AGENTS[1]])
+        )
+        rewards = dict.fromkeys(agents, reward)
+        terminations = dict.fromkeys(agents, terminated)
+        truncations = dict.fromkeys(agents, truncated)
+        return (
+            self._obs_dicts(obs, masks),
+            rewards,
+            terminations,
+            truncations,
+            self._infos(info["status"]),
+        )
+
+    def _obs_dicts(
+        self, obs: NDArray[np.float32], masks: NDArray[np.int8]
+    ) -> dict[str, dict[str, NDArray[Any]]]:
+        return {
+            agent: {"observation": obs[i], "action_mask": masks[i]}
+            for i, agent in enumerate(AGENTS)
+        }
+
+    def _infos(self, status: int) -> dict[str, dict[str, int]]:
+        t = self.cycle
+        return {
+            agent: {"status": status, "cycle": t, "unum": UNUMS[i]}
+            for i, agent in enumerate(AGENTS)
+        }
+
+    def render(self) -> str | None:
+        """With ``render_mode="ansi"``: a text picture of the half field (1 m x 2 m per cell;
+        the server backend rebuilds the positions from the features)."""
+        if self.render_mode is None:
+            warnings.warn(
+                "render() called without a render mode; create the env with render_mode='ansi'.",
+                stacklevel=2,
+            )
+            return None
+        if not self._has_reset:
+            return "(not reset)"
+        return render_text(self.snapshot(), self.config.episode_limit)
+
+
+class HfoEnv(HfoInterface):
+    """HFO 2v2 offense as a PettingZoo ``ParallelEnv`` (see the module docstring).
+
+    The PettingZoo methods ``reset`` / ``step`` wrap the array fast path ``reset_arrays`` /
+    ``step_arrays``, which training loops should call directly. One step is one server cycle.
+
+    Examples
+    --------
+    >>> env = HfoEnv(HfoConfig())
+    >>> obs, masks = env.reset_arrays(seed=0)
+    >>> obs.shape, masks.shape, env.state().shape
+    ((2, 24), (2, 5), (48,))
+    """
+
+    def __new__(cls, config: HfoConfig | None = None, *, render_mode: str | None = None) -> Any:
+        """``HfoEnv(config)`` with ``config.backend == "server"`` builds an ``HfoServerEnv``.
+
+        The registry's entry point (``eaa_cli.envs.hfo:HfoEnv``) and every ``HfoEnv(config)``
+        call thus reach the real-server adapter unchanged; that class shares this one's
+        interface (``HfoInterface``) but is not a subclass, so Python does not run
+        ``HfoEnv.__init__`` on it.
+        """
+        if cls is HfoEnv and isinstance(config, HfoConfig) and config.backend == "server":
+            from eaa_cli.envs.hfo_server import HfoServerEnv
+
+            return HfoServerEnv(config, render_mode=render_mode)
+        return super().__new__(cls)
+
+    def __init__(self, config: HfoConfig | None = None, *, render_mode: str | None = None) -> None:
+        config = HfoConfig() if config is None else config
+        if not isinstance(config, HfoConfig):
+            raise ConfigError(f"'config' must be an HfoConfig; got {type(config).__name__}.")
+        self._init_interface(config, render_mode)
+        self._np_random: np.random.Generator | None = None
+        self.np_random_seed: int | None = None
+        self._sim = HfoSim(
+            episode_limit=config.episode_limit,
+            untouched_limit=config.untouched_limit,
+            shoot_fallback=config.shoot_fallback,
+            dribble_preprocess_wins=config.dribble_preprocess_wins,
+            noise=config.noise,
+            rng=self.np_random,
+        )
+        self._obs = np.zeros((2, N_FEATURES), np.float32)
+
+    # ------------------------------------------------------------------------------------------
+    # descriptive attributes
+    # ------------------------------------------------------------------------------------------
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The env's generator (unseeded on first use; re-seeded by ``reset(seed)``)."""
+        if self._np_random is None:
+            self._np_random, self.np_random_seed = seeding.np_random()
+        return self._np_random
+
+    @np_random.setter
+    def np_random(self, value: np.random.Generator) -> None:
+        self._np_random = value
+        self._sim.set_rng(value)
+
     @property
     def status(self) -> HfoStatus:
         """Status of the last simulated cycle."""
@@ -553,14 +641,6 @@ class HfoEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):
     def cycle(self) -> int:
         """Cycles since the current trial was placed (the frames-per-trial clock)."""
         return self._sim.t
-
-    def observation_space(self, agent: str) -> spaces.Dict:
-        """``Dict(observation=Box((24,), float32), action_mask=Box(0, 1, (5,), int8))``."""
-        return self._observation_spaces[agent]
-
-    def action_space(self, agent: str) -> spaces.Discrete:
-        """``Discrete(5)``."""
-        return self._action_spaces[agent]
 
     # ------------------------------------------------------------------------------------------
     # fast array path (the one core; the PettingZoo methods wrap it)
@@ -697,72 +777,6 @@ class HfoEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):
         """The global state, (48,) float32: offense_7's features, then offense_11's."""
         assert self._has_reset, "Call reset_arrays/reset before state()."
         return self._obs.reshape(-1).copy()
-
-    # ------------------------------------------------------------------------------------------
-    # PettingZoo API (thin wrappers over the fast path)
-    # ------------------------------------------------------------------------------------------
-
-    def reset(
-        self, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[dict[str, dict[str, NDArray[Any]]], dict[str, dict[str, int]]]:
-        """Start a trial; returns per-agent ``{"observation", "action_mask"}`` dicts, infos."""
-        obs, masks = self.reset_arrays(seed)
-        return self._obs_dicts(obs, masks), self._infos(int(HfoStatus.IN_GAME))
-
-    def step(
-        self, actions: dict[str, int]
-    ) -> tuple[
-        dict[str, dict[str, NDArray[Any]]],
-        dict[str, float],
-        dict[str, bool],
-        dict[str, bool],
-        dict[str, dict[str, int]],
-    ]:
-        """Step both agents one cycle; returns obs, rewards, terminations, truncations, infos."""
-        assert self.agents, "Call reset before step (the episode ended)."
-        agents = self.agents
-        missing = [a for a in agents if a not in actions]
-        assert not missing, f"[{self._sim.t}] no action for {missing}"
-        obs, masks, reward, terminated, truncated, info = self.step_arrays(
-            (actions[AGENTS[0]], actions[AGENTS[1]])
-        )
-        rewards = dict.fromkeys(agents, reward)
-        terminations = dict.fromkeys(agents, terminated)
-        truncations = dict.fromkeys(agents, truncated)
-        return (
-            self._obs_dicts(obs, masks),
-            rewards,
-            terminations,
-            truncations,
-            self._infos(info["status"]),
-        )
-
-    def _obs_dicts(
-        self, obs: NDArray[np.float32], masks: NDArray[np.int8]
-    ) -> dict[str, dict[str, NDArray[Any]]]:
-        return {
-            agent: {"observation": obs[i], "action_mask": masks[i]}
-            for i, agent in enumerate(AGENTS)
-        }
-
-    def _infos(self, status: int) -> dict[str, dict[str, int]]:
-        t = self._sim.t
-        return {
-            agent: {"status": status, "cycle": t, "unum": UNUMS[i]}
-            for i, agent in enumerate(AGENTS)
-        }
-
-    def render(self) -> str | None:
-        """With ``render_mode="ansi"``: a text picture of the half field (1 m x 2 m per cell)."""
-        if self.render_mode is None:
-            warnings.warn(
-                "render() called without a render mode; create the env with render_mode='ansi'.",
-                stacklevel=2,
-            )
-            return None
-        if not self._has_reset:
-            return "(not reset)"
-        return render_text(self._sim.snapshot(), self.config.episode_limit)
 
     def close(self) -> None:
         """Nothing to release."""

@@ -110,30 +110,22 @@ import math
 import multiprocessing
 import shlex
 import time
-import warnings
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor, wait
 from typing import Any, NoReturn, Protocol
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.utils import seeding
 from numpy.typing import NDArray
-from pettingzoo import ParallelEnv
 
 from eaa_cli.envs.hfo import (
     _JOINT_MASKS,
-    _OBS_HIGH,
-    _OBS_LOW,
     _TERMINAL,
-    AGENTS,
     REWARDS,
     HfoConfig,
-    render_text,
+    HfoInterface,
 )
 from eaa_cli.envs.hfo_sim import (
-    ACTION_NAMES,
-    FEATURE_NAMES,
     HFO_ACTION_IDS,
     MAX_R,
     N_ACTIONS,
@@ -665,7 +657,7 @@ def _close_all_sessions() -> None:
 # ----------------------------------------------------------------------------------------------
 
 
-class HfoServerEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):
+class HfoServerEnv(HfoInterface):
     """HFO 2v2 offense on a running HFO server, with ``HfoEnv``'s interface (module docstring).
 
     ``make("hfo-2v2", backend="server", port=P)`` builds it; construction only checks that
@@ -677,42 +669,13 @@ class HfoServerEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):
         ``hfo_py`` is not installed.
     """
 
-    metadata = {
-        "render_modes": ["ansi"],
-        "name": "hfo_2v2_v0",
-        "is_parallelizable": True,
-        "render_fps": 10,
-    }
-
     def __init__(self, config: HfoConfig, *, render_mode: str | None = None) -> None:
         if not isinstance(config, HfoConfig) or config.backend != "server":
             raise ConfigError(
                 f"'config' must be an HfoConfig with backend 'server'; got {config!r}."
             )
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ConfigError(f"'render_mode' must be None or 'ansi'; got {render_mode!r}.")
         _import_hfo_py()
-        self.config = config
-        self.render_mode = render_mode
-        self.possible_agents: list[str] = list(AGENTS)
-        self.agents: list[str] = []
-        self.n_actions: int = N_ACTIONS
-        self.obs_dim: int = N_FEATURES
-        self.state_dim: int = 2 * N_FEATURES
-        self.unums: tuple[int, int] = (UNUMS[0], UNUMS[1])
-        self._observation_spaces = {
-            agent: spaces.Dict(
-                {
-                    "observation": spaces.Box(_OBS_LOW, _OBS_HIGH, (N_FEATURES,), np.float32),
-                    "action_mask": spaces.Box(0, 1, (N_ACTIONS,), np.int8),
-                }
-            )
-            for agent in AGENTS
-        }
-        self._action_spaces = {a: spaces.Discrete(N_ACTIONS) for a in AGENTS}
-        self.state_space = spaces.Box(
-            np.tile(_OBS_LOW, 2), np.tile(_OBS_HIGH, 2), (self.state_dim,), np.float32
-        )
+        self._init_interface(config, render_mode)
         self._np_random: np.random.Generator | None = None
         self.np_random_seed: int | None = None
         self._session: _Session | None = None
@@ -720,8 +683,6 @@ class HfoServerEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):
         self._obs = np.zeros((2, N_FEATURES), np.float32)
         self._steps = 0
         self._status = int(HfoStatus.IN_GAME)
-        self._needs_reset = True
-        self._has_reset = False
 
     # ------------------------------------------------------------------------------------------
     # descriptive attributes (as HfoEnv)
@@ -739,26 +700,6 @@ class HfoServerEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):
         self._np_random = value
 
     @property
-    def feature_names(self) -> tuple[str, ...]:
-        """One name per observation index (S§2.4), e.g. "goal opening angle"."""
-        return FEATURE_NAMES
-
-    @property
-    def state_names(self) -> tuple[str, ...]:
-        """One name per ``state()`` index: "offense_7: self x", ..., "offense_11: stamina"."""
-        return tuple(f"{agent}: {name}" for agent in AGENTS for name in FEATURE_NAMES)
-
-    @property
-    def action_names(self) -> tuple[str, ...]:
-        """Action names by index: SHOOT, DRIBBLE, PASS, MOVE, NOOP."""
-        return ACTION_NAMES
-
-    @property
-    def hfo_action_ids(self) -> tuple[int, ...]:
-        """HFO's action constant for each action index (SHOOT 9, DRIBBLE 11, PASS 10, ...)."""
-        return HFO_ACTION_IDS
-
-    @property
     def status(self) -> HfoStatus:
         """Status of the last cycle."""
         return HfoStatus(self._status)
@@ -767,14 +708,6 @@ class HfoServerEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):
     def cycle(self) -> int:
         """The trial clock estimate: steps since the trial's first observation + the warm-up."""
         return self.config.warmup_cycles + self._steps
-
-    def observation_space(self, agent: str) -> spaces.Dict:
-        """``Dict(observation=Box((24,), float32), action_mask=Box(0, 1, (5,), int8))``."""
-        return self._observation_spaces[agent]
-
-    def action_space(self, agent: str) -> spaces.Discrete:
-        """``Discrete(5)``."""
-        return self._action_spaces[agent]
 
     # ------------------------------------------------------------------------------------------
     # fast array path
@@ -918,68 +851,6 @@ class HfoServerEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):
             cycle=self.cycle,
             status=self._status,
         )
-
-    # ------------------------------------------------------------------------------------------
-    # PettingZoo API (thin wrappers over the fast path, as HfoEnv's)
-    # ------------------------------------------------------------------------------------------
-
-    def reset(
-        self, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[dict[str, dict[str, NDArray[Any]]], dict[str, dict[str, int]]]:
-        """Start a trial; returns per-agent ``{"observation", "action_mask"}`` dicts, infos."""
-        obs, masks = self.reset_arrays(seed)
-        return self._obs_dicts(obs, masks), self._infos(int(HfoStatus.IN_GAME))
-
-    def step(
-        self, actions: dict[str, int]
-    ) -> tuple[
-        dict[str, dict[str, NDArray[Any]]],
-        dict[str, float],
-        dict[str, bool],
-        dict[str, bool],
-        dict[str, dict[str, int]],
-    ]:
-        """Step both agents one cycle; returns obs, rewards, terminations, truncations, infos."""
-        assert self.agents, "Call reset before step (the episode ended)."
-        agents = self.agents
-        missing = [a for a in agents if a not in actions]
-        assert not missing, f"[{self.cycle}] no action for {missing}"
-        obs, masks, reward, terminated, truncated, info = self.step_arrays(
-            (actions[AGENTS[0]], actions[AGENTS[1]])
-        )
-        return (
-            self._obs_dicts(obs, masks),
-            dict.fromkeys(agents, reward),
-            dict.fromkeys(agents, terminated),
-            dict.fromkeys(agents, truncated),
-            self._infos(info["status"]),
-        )
-
-    def _obs_dicts(
-        self, obs: NDArray[np.float32], masks: NDArray[np.int8]
-    ) -> dict[str, dict[str, NDArray[Any]]]:
-        return {
-            agent: {"observation": obs[i], "action_mask": masks[i]}
-            for i, agent in enumerate(AGENTS)
-        }
-
-    def _infos(self, status: int) -> dict[str, dict[str, int]]:
-        return {
-            agent: {"status": status, "cycle": self.cycle, "unum": UNUMS[i]}
-            for i, agent in enumerate(AGENTS)
-        }
-
-    def render(self) -> str | None:
-        """With ``render_mode="ansi"``: a text picture rebuilt from the features."""
-        if self.render_mode is None:
-            warnings.warn(
-                "render() called without a render mode; create the env with render_mode='ansi'.",
-                stacklevel=2,
-            )
-            return None
-        if not self._has_reset:
-            return "(not reset)"
-        return render_text(self.snapshot(), self.config.episode_limit)
 
     def close(self) -> None:
         """Release the server connection (the last env on it sends QUIT to both agents)."""

@@ -459,12 +459,7 @@ def advise(
                 config, settings, loaded, loaded_tree, env, build, store, progress, ltt=loaded_ltt
             )
             build.wall_time_s = time.perf_counter() - started
-    manifest = build.manifest
-    assert manifest is not None
-    if name:
-        store.set_name(name, manifest.id)
-        manifest = store.resolve(manifest.id)
-    return manifest
+    return store.finish(build, name)
 
 
 def _load_ltt_input(

@@ -416,9 +416,4 @@ def distill(
             (out / LOG_FILE).write_text(json.dumps(result.log, indent=1))
             build.metrics = _metrics(result, agents, tree_returns, teacher_returns)
             build.wall_time_s = time.perf_counter() - started
-    manifest = build.manifest
-    assert manifest is not None
-    if name:
-        store.set_name(name, manifest.id)
-        manifest = store.resolve(manifest.id)
-    return manifest
+    return store.finish(build, name)

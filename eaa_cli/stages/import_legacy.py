@@ -127,7 +127,4 @@ def import_legacy_teacher(
                 "source": str(path),
             }
             build.wall_time_s = time.perf_counter() - started
-    manifest = build.manifest
-    if name:
-        store.set_name(name, manifest.id)
-    return manifest
+    return store.finish(build, name)

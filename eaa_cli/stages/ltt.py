@@ -480,12 +480,7 @@ def train_ltt(
                 config, settings, loaded, env, build, store, executor, jobs, address, progress
             )
             build.wall_time_s = time.perf_counter() - started
-    manifest = build.manifest
-    assert manifest is not None
-    if name:
-        store.set_name(name, manifest.id)
-        manifest = store.resolve(manifest.id)
-    return manifest
+    return store.finish(build, name)
 
 
 def _train(

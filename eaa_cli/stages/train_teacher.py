@@ -259,10 +259,7 @@ def train_teacher(
             train = _train_ppo if config.learner == "ppo" else _train
             train(config, build, resume, checkpoint_every, progress)
             build.wall_time_s = time.perf_counter() - started
-    manifest = build.manifest
-    if name:
-        store.set_name(name, manifest.id)
-    return manifest
+    return store.finish(build, name)
 
 
 def _train(

@@ -347,9 +347,4 @@ def transfer(
             )
             build.metrics["transfer_method"] = config.method
             build.wall_time_s = time.perf_counter() - started
-    manifest = build.manifest
-    assert manifest is not None
-    if name:
-        store.set_name(name, manifest.id)
-        manifest = store.resolve(manifest.id)
-    return manifest
+    return store.finish(build, name)
