@@ -1355,6 +1355,18 @@ class SweepExecutor(str, Enum):
     ray = "ray"
 
 
+ExecutorOpt = Annotated[
+    SweepExecutor, typer.Option("--executor", help="local process pool, or Ray core tasks.")
+]
+AddressOpt = Annotated[
+    str | None,
+    typer.Option(
+        "--address",
+        help="Ray cluster address, e.g. auto or ray://host:10001 (default: a local instance).",
+    ),
+]
+
+
 ScaleOpt = Annotated[
     str, typer.Option("--scale", help="Scale profile: paper or quick (pipelines/scales.toml).")
 ]
@@ -1442,9 +1454,7 @@ def sweep_cmd(
         list[str], typer.Argument(help="Figure ids (fig4 ... fig7) or pipeline .toml files.")
     ],
     scale: ScaleOpt = "paper",
-    executor: Annotated[
-        SweepExecutor, typer.Option("--executor", help="local process pool, or Ray core tasks.")
-    ] = SweepExecutor.local,
+    executor: ExecutorOpt = SweepExecutor.local,
     jobs: Annotated[
         int | None,
         typer.Option(
@@ -1454,13 +1464,7 @@ def sweep_cmd(
             show_default=False,
         ),
     ] = None,
-    address: Annotated[
-        str | None,
-        typer.Option(
-            "--address",
-            help="Ray cluster address, e.g. auto or ray://host:10001 (default: a local instance).",
-        ),
-    ] = None,
+    address: AddressOpt = None,
     dry_run: Annotated[
         bool, typer.Option("--dry-run", help="Print the plan and its time estimate; build nothing.")
     ] = False,
@@ -1661,10 +1665,7 @@ def train_ltt_cmd(
             show_default=False,
         ),
     ] = None,
-    executor: Annotated[
-        SweepExecutor,
-        typer.Option("--executor", help="local process pool, or Ray core tasks."),
-    ] = SweepExecutor.local,
+    executor: ExecutorOpt = SweepExecutor.local,
     jobs: Annotated[
         int | None,
         typer.Option(
@@ -1674,10 +1675,7 @@ def train_ltt_cmd(
             show_default=False,
         ),
     ] = None,
-    address: Annotated[
-        str | None,
-        typer.Option("--address", help="Ray cluster address (default: a local instance)."),
-    ] = None,
+    address: AddressOpt = None,
     seed: SeedOpt = 0,
     name: NameOpt = None,
     force: ForceOpt = False,
