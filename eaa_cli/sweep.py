@@ -307,8 +307,8 @@ _FIGURE_KEYS = {
     "y_label": str,
 }
 _TEACHER_KEYS = {"needs"}
-_TREE_KEYS = {"teacher", "needs"}
-_LTT_KEYS = {"teacher", "needs"}
+_FROM_TEACHER_KEYS = {"teacher", "needs"}
+"""the structural keys of a cell built from one teacher: ``[trees.NAME]``, ``[ltts.NAME]``"""
 _SOURCE_KEYS = {"source", "source_episodes"}
 """transfer, method continue: the source EAA run's advise settings, and its episodes"""
 _STUDENT_KEYS = {"teacher", "tree", "ltt", "seeds", "needs", "stage"} | _SOURCE_KEYS
@@ -528,16 +528,12 @@ def load_pipeline(path: str | os.PathLike) -> Pipeline:
         if "env" not in decl:
             raise ConfigError(f"{where} has no 'env'; add env = \"usar-4room\" (eaa envs list)")
         _check_scale_keys(decl, where, scales)
-    for name, decl in trees.items():
-        where = f"{origins[('trees', name)]}: [trees.{name}]"
-        _check_keys(decl, where, _TREE_KEYS, "distill")
-        _check_ref(decl.get("teacher"), f"{where} teacher", teachers, "teachers")
-        _check_scale_keys(decl, where, scales)
-    for name, decl in ltts.items():
-        where = f"{origins[('ltts', name)]}: [ltts.{name}]"
-        _check_keys(decl, where, _LTT_KEYS, "train-ltt")
-        _check_ref(decl.get("teacher"), f"{where} teacher", teachers, "teachers")
-        _check_scale_keys(decl, where, scales)
+    for table, decls, stage in (("trees", trees, "distill"), ("ltts", ltts, "train-ltt")):
+        for name, decl in decls.items():
+            where = f"{origins[(table, name)]}: [{table}.{name}]"
+            _check_keys(decl, where, _FROM_TEACHER_KEYS, stage)
+            _check_ref(decl.get("teacher"), f"{where} teacher", teachers, "teachers")
+            _check_scale_keys(decl, where, scales)
     for name, decl in students.items():
         where = f"{origins[('students', name)]}: [students.{name}]"
         stage = decl.get("stage", "advise")
@@ -816,34 +812,34 @@ class _Expander:
         return self.add(cell, figure)
 
     def tree(self, pipe: Pipeline, name: str, figure: str) -> str:
-        decl = _at_scale(pipe.trees[name], self.scale, pipe.scales)
-        config, meta = _split(decl, _TREE_KEYS)
-        teacher_key = self.teacher(pipe, decl["teacher"], figure)
-        key = _cell_key("distill", config, (teacher_key,))
-        cell = Cell(
-            key=key,
-            name=f"tree {name}",
-            stage="distill",
-            config=config,
-            deps=(teacher_key,),
-            needs=meta.get("needs"),
-            alias=f"{self.scale}-tree-{name}",
-        )
-        return self.add(cell, figure)
+        return self._from_teacher(pipe, pipe.trees[name], name, figure, "tree")
 
     def ltt(self, pipe: Pipeline, name: str, figure: str) -> str:
-        decl = _at_scale(pipe.ltts[name], self.scale, pipe.scales)
-        config, meta = _split(decl, _LTT_KEYS)
+        return self._from_teacher(pipe, pipe.ltts[name], name, figure, "ltt")
+
+    def _from_teacher(
+        self,
+        pipe: Pipeline,
+        declared: Mapping[str, Any],
+        name: str,
+        figure: str,
+        kind: Literal["tree", "ltt"],
+    ) -> str:
+        """A cell built from one teacher cell: a ``[trees]`` (distill) or ``[ltts]`` (train-ltt)
+        declaration."""
+        stage = "distill" if kind == "tree" else "train-ltt"
+        decl = _at_scale(declared, self.scale, pipe.scales)
+        config, meta = _split(decl, _FROM_TEACHER_KEYS)
         teacher_key = self.teacher(pipe, decl["teacher"], figure)
-        key = _cell_key("train-ltt", config, (teacher_key,))
+        key = _cell_key(stage, config, (teacher_key,))
         cell = Cell(
             key=key,
-            name=f"ltt {name}",
-            stage="train-ltt",
+            name=f"{kind} {name}",
+            stage=stage,
             config=config,
             deps=(teacher_key,),
             needs=meta.get("needs"),
-            alias=f"{self.scale}-ltt-{name}",
+            alias=f"{self.scale}-{kind}-{name}",
         )
         return self.add(cell, figure)
 
