@@ -437,7 +437,8 @@ class HfoInterface(ParallelEnv[str, dict[str, NDArray[Any]], int]):
 
     A backend (``HfoEnv``, the simulator; ``hfo_server.HfoServerEnv``, a running server) calls
     :meth:`_init_interface` first in its ``__init__`` and provides ``reset_arrays``,
-    ``step_arrays``, ``state``, ``snapshot``, ``cycle``, ``status`` and ``np_random``.
+    ``step_arrays``, ``state``, ``snapshot``, ``cycle`` and ``status``; ``np_random`` lives
+    here, and a backend whose game draws from it overrides :meth:`_use_rng`.
     """
 
     metadata = {
@@ -474,6 +475,23 @@ class HfoInterface(ParallelEnv[str, dict[str, NDArray[Any]], int]):
         )
         self._needs_reset = True
         self._has_reset = False
+        self._np_random: np.random.Generator | None = None
+        self.np_random_seed: int | None = None
+
+    @property
+    def np_random(self) -> np.random.Generator:
+        """The env's generator (unseeded on first use; re-seeded by ``reset(seed)``)."""
+        if self._np_random is None:
+            self._np_random, self.np_random_seed = seeding.np_random()
+        return self._np_random
+
+    @np_random.setter
+    def np_random(self, value: np.random.Generator) -> None:
+        self._np_random = value
+        self._use_rng(value)
+
+    def _use_rng(self, rng: np.random.Generator) -> None:
+        """Hand a newly set generator to the backend (the simulator draws from it)."""
 
     @property
     def feature_names(self) -> tuple[str, ...]:
@@ -604,8 +622,6 @@ class HfoEnv(HfoInterface):
         if not isinstance(config, HfoConfig):
             raise ConfigError(f"'config' must be an HfoConfig; got {type(config).__name__}.")
         self._init_interface(config, render_mode)
-        self._np_random: np.random.Generator | None = None
-        self.np_random_seed: int | None = None
         self._sim = HfoSim(
             episode_limit=config.episode_limit,
             untouched_limit=config.untouched_limit,
@@ -620,17 +636,8 @@ class HfoEnv(HfoInterface):
     # descriptive attributes
     # ------------------------------------------------------------------------------------------
 
-    @property
-    def np_random(self) -> np.random.Generator:
-        """The env's generator (unseeded on first use; re-seeded by ``reset(seed)``)."""
-        if self._np_random is None:
-            self._np_random, self.np_random_seed = seeding.np_random()
-        return self._np_random
-
-    @np_random.setter
-    def np_random(self, value: np.random.Generator) -> None:
-        self._np_random = value
-        self._sim.set_rng(value)
+    def _use_rng(self, rng: np.random.Generator) -> None:
+        self._sim.set_rng(rng)
 
     @property
     def status(self) -> HfoStatus:

@@ -676,8 +676,6 @@ class HfoServerEnv(HfoInterface):
             )
         _import_hfo_py()
         self._init_interface(config, render_mode)
-        self._np_random: np.random.Generator | None = None
-        self.np_random_seed: int | None = None
         self._session: _Session | None = None
         self._token = -1
         self._obs = np.zeros((2, N_FEATURES), np.float32)
@@ -687,17 +685,6 @@ class HfoServerEnv(HfoInterface):
     # ------------------------------------------------------------------------------------------
     # descriptive attributes (as HfoEnv)
     # ------------------------------------------------------------------------------------------
-
-    @property
-    def np_random(self) -> np.random.Generator:
-        """A generator for interface parity; nothing on the server draws from it."""
-        if self._np_random is None:
-            self._np_random, self.np_random_seed = seeding.np_random()
-        return self._np_random
-
-    @np_random.setter
-    def np_random(self, value: np.random.Generator) -> None:
-        self._np_random = value
 
     @property
     def status(self) -> HfoStatus:
