@@ -215,10 +215,6 @@ class AdviseConfig:
                 f"'reuse_variant' must be one of {', '.join(REUSE_VARIANTS)}; "
                 f"got {self.reuse_variant!r}."
             )
-        if self.reuse_decay_per not in ("episode", "follow"):
-            raise ConfigError(
-                f"'reuse_decay_per' must be one of episode, follow; got {self.reuse_decay_per!r}."
-            )
         if self.reuse_variant == "zhu" and self.method == "qchange":
             raise ConfigError(
                 "Zhu's Q-change needs a per-step TD update, which COMA and PPO do not make; use "
