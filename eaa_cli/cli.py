@@ -64,6 +64,9 @@ NameOpt = Annotated[
     typer.Option("--name", help="Alias for the new artefact (usable instead of its id)."),
 ]
 ForceOpt = Annotated[bool, typer.Option("--force", help="Rebuild even if the artefact exists.")]
+ResumeOpt = Annotated[
+    bool, typer.Option("--resume", help="Continue an interrupted run from its checkpoint.")
+]
 RefArg = Annotated[str, typer.Argument(help="Artefact id, unique id prefix, or alias name.")]
 
 
@@ -279,9 +282,7 @@ def train_teacher_cmd(
     eval_episodes: Annotated[
         int, typer.Option("--eval-episodes", min=1, help="Episodes per evaluation.")
     ] = 50,
-    resume: Annotated[
-        bool, typer.Option("--resume", help="Continue an interrupted run from its checkpoint.")
-    ] = False,
+    resume: ResumeOpt = False,
     checkpoint_every: Annotated[
         int,
         typer.Option(
@@ -1588,6 +1589,7 @@ def _trained_ltt(
     address: str | None = None,
     name: str | None = None,
     force: bool = False,
+    resume: bool = False,
 ):
     """Train (or find in the store) the LtT teacher of ``config`` under a progress bar."""
     from eaa_cli.stages.ltt import train_ltt
@@ -1616,6 +1618,7 @@ def _trained_ltt(
             address=address,
             name=name,
             force=force,
+            resume=resume,
             command=["eaa", *sys.argv[1:]],
             progress=on_progress,
         )
@@ -1679,12 +1682,14 @@ def train_ltt_cmd(
     seed: SeedOpt = 0,
     name: NameOpt = None,
     force: ForceOpt = False,
+    resume: ResumeOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
     """Train a Learn to Teach teacher: a learned advise/don't-advise policy (LtT-PGPE).
 
     Each of the J iterations runs 2m student training sessions in parallel and updates θ; the
     result (θ̄, I_ref, R_ref, the session log) advises with `eaa advise --method ltt --ltt ID`.
+    Finished sessions are kept until the artefact commits: --resume reruns only the rest.
 
     Examples: eaa train-ltt --teacher teacher-4room --jobs 2 --name ltt-4room ;
     eaa train-ltt --teacher teacher-4room --iterations 1 --perturbations 1 --checkpoints 20 ;
@@ -1712,6 +1717,7 @@ def train_ltt_cmd(
         address=address,
         name=name,
         force=force,
+        resume=resume,
     )
     _render_manifest_summary(manifest, store, as_json, title="ltt")
 

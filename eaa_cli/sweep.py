@@ -1470,7 +1470,9 @@ def run_cell(task: CellTask) -> CellOutcome:
             from eaa_cli.stages.ltt import train_ltt
 
             # the cell is one CPU of the sweep: its sessions run one after the other in it
-            manifest = train_ltt(config, task.inputs[0], store, jobs=1, command=command)
+            manifest = train_ltt(
+                config, task.inputs[0], store, jobs=1, resume=True, command=command
+            )
         elif task.stage == "transfer":
             from eaa_cli.stages.transfer import transfer
 

@@ -306,6 +306,56 @@ def test_serial_and_pool_give_the_same_teacher(store, trained) -> None:
     assert [e for _, e in read_events(store.file(pooled, "events.mcap"))] == events
 
 
+def test_an_interrupted_run_resumes_with_only_the_missing_sessions(store, monkeypatch) -> None:
+    import eaa_cli.stages.ltt as ltt_stage
+
+    config = LttConfig(**{**TINY, "perturbations": 2})  # 4 sessions
+    uninterrupted = train_ltt(config, "tiny-teacher", store, jobs=1)
+    expected = store.file(uninterrupted, "teacher_theta.json").read_bytes()
+    real = ltt_stage.run_session
+    calls: list[int] = []
+
+    def flaky(*args, **kwargs):
+        calls.append(args[-1])
+        if len(calls) == 3:
+            raise RuntimeError("worker lost")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(ltt_stage, "run_session", flaky)
+    with pytest.raises(RuntimeError, match="worker lost"):
+        train_ltt(config, "tiny-teacher", store, jobs=1, force=True)
+    kept = sorted(p.name for p in store._scratch_dir(uninterrupted.id).glob("session-*.json"))
+    assert kept == ["session-000-000.json", "session-000-001.json"]  # serial stops at the loss
+    calls.clear()
+    resumed = train_ltt(config, "tiny-teacher", store, jobs=1, force=True, resume=True)
+    assert calls == [session_seed(0, 0, 1)] * 2  # only the lost pair ran again
+    assert resumed.id == uninterrupted.id
+    assert store.file(resumed, "teacher_theta.json").read_bytes() == expected
+    assert not store._scratch_dir(resumed.id).exists()  # dropped when the artefact commits
+
+
+def test_a_kept_session_of_another_task_is_not_reused(store, monkeypatch) -> None:
+    import eaa_cli.stages.ltt as ltt_stage
+
+    config = LttConfig(**TINY)
+    manifest = train_ltt(config, "tiny-teacher", store, jobs=1)
+    scratch = store._scratch_dir(manifest.id)
+    scratch.mkdir(parents=True)
+    doc = {"task": {"theta": [9.0] * 9, "seed": 1}, "result": {}}
+    (scratch / "session-000-000.json").write_text(json.dumps(doc))
+    (scratch / "session-000-001.json").write_text("{not json")
+    calls: list[int] = []
+    real = ltt_stage.run_session
+
+    def counted(*args, **kwargs):
+        calls.append(args[-1])
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(ltt_stage, "run_session", counted)
+    again = train_ltt(config, "tiny-teacher", store, jobs=1, force=True, resume=True)
+    assert len(calls) == 2 and again.id == manifest.id
+
+
 def test_advise_with_the_learned_teacher(store, trained) -> None:
     cfg = AdviseConfig(method="ltt", episodes=6, eval_every=3, eval_episodes=2, budget=40)
     m = advise(cfg, "tiny-teacher", None, store, ltt="tiny-ltt")

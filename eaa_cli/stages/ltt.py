@@ -429,6 +429,7 @@ def train_ltt(
     address: str | None = None,
     name: str | None = None,
     force: bool = False,
+    resume: bool = False,
     command: list[str] | None = None,
     progress: Callable[[LttProgress], None] | None = None,
 ) -> Manifest:
@@ -439,6 +440,10 @@ def train_ltt(
     ``jobs`` workers otherwise (default: all cores, at most 2m); ``ray`` as Ray tasks (a local
     instance, or the cluster at ``address``). The artefact does not depend on the executor. A
     finished artefact with the same id is returned as is unless ``force``.
+
+    Every finished session is kept in the store's scratch directory for this id until the
+    artefact commits; with ``resume`` an interrupted run reuses those sessions and runs only the
+    rest (the artefact is the same as an uninterrupted run's, ``seconds`` aside).
 
     Raises
     ------
@@ -477,7 +482,8 @@ def train_ltt(
             logger.info("LtT teacher %s already built; reusing it", build.id)
         else:
             build.metrics = _train(
-                config, settings, loaded, env, build, store, executor, jobs, address, progress
+                config, settings, loaded, env, build, store, executor, jobs, address, progress,
+                resume,
             )
             build.wall_time_s = time.perf_counter() - started
     return store.finish(build, name)
@@ -494,8 +500,10 @@ def _train(
     jobs: int | None,
     address: str | None,
     progress: Callable[[LttProgress], None] | None,
+    resume: bool,
 ) -> dict[str, Any]:
     m, n_iter = config.perturbations, settings.iterations
+    scratch = build.scratch
     n_sessions = 2 * m * n_iter
     refs, ref_summary = measure_references(
         env, loaded.learner, n_episodes=config.reference_episodes, seed=config.seed
@@ -536,11 +544,28 @@ def _train(
                             seed=session_seed(config.seed, j, i),
                         )
                     )
-            done = [0]
+            # --- sessions kept from an interrupted run (resume), then the rest on the pool
+            paths = [scratch / _session_file(j, idx) for idx in range(len(tasks))]
+            cached: dict[int, SessionResult] = {}
+            for idx, (task, path) in enumerate(zip(tasks, paths, strict=True)):
+                result = _load_session(path, task) if resume else None
+                if result is not None:
+                    cached[idx] = result
+            if cached:
+                logger.info("LtT iteration %d: %d sessions resumed", j, len(cached))
+            todo = [idx for idx in range(len(tasks)) if idx not in cached]
+            done = [len(cached)]
 
             def on_done(
-                idx: int, result: SessionResult, j: int = j, done: list[int] = done
+                pos: int,
+                result: SessionResult,
+                j: int = j,
+                done: list[int] = done,
+                todo: list[int] = todo,
+                tasks: list[_SessionTask] = tasks,
+                paths: list[Path] = paths,
             ) -> None:
+                _save_session(paths[todo[pos]], tasks[todo[pos]], result)
                 done[0] += 1
                 if progress is not None:
                     progress(
@@ -554,7 +579,9 @@ def _train(
                         )
                     )
 
-            results: list[SessionResult] = pool.map_ordered(tasks, on_done=on_done)
+            ran = pool.map_ordered([tasks[idx] for idx in todo], on_done=on_done)
+            cached.update(zip(todo, ran, strict=True))
+            results: list[SessionResult] = [cached[idx] for idx in range(len(tasks))]
             # --- log the sessions in task order (deterministic), then the PGPE step
             returns = [r.session_return for r in results]
             for idx, (task, res) in enumerate(zip(tasks, results, strict=True)):
@@ -672,6 +699,38 @@ def _train(
         "i_ref": refs.i_ref,
         "r_ref": refs.r_ref,
     }
+
+
+def _session_file(iteration: int, index: int) -> str:
+    return f"session-{iteration:03d}-{index:03d}.json"
+
+
+def _task_key(task: _SessionTask) -> dict[str, Any]:
+    return {"theta": list(task.theta), "seed": task.seed}
+
+
+def _save_session(path: Path, task: _SessionTask, result: SessionResult) -> None:
+    """Keep one finished session in the scratch dir (written whole, then renamed)."""
+    tmp = path.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"task": _task_key(task), "result": asdict(result)}))
+    tmp.replace(path)
+
+
+def _load_session(path: Path, task: _SessionTask) -> SessionResult | None:
+    """The kept result of ``task``, or None when there is none or it belongs to another task."""
+    if not path.is_file():
+        return None
+    try:
+        doc = json.loads(path.read_text())
+        if doc["task"] != _task_key(task):
+            logger.warning("ignoring %s: it was run for another session", path.name)
+            return None
+        res = doc["result"]
+        res["eval_returns"] = tuple(res["eval_returns"])
+        return SessionResult(**res)
+    except (OSError, ValueError, KeyError, TypeError):
+        logger.warning("ignoring unreadable kept session %s", path.name)
+        return None
 
 
 def _sessions_csv(rows: list[dict[str, Any]]) -> str:
