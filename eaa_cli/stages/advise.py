@@ -110,6 +110,22 @@ STUDENT_INFO_FILE = "student.json"
 ADVISED_LEARNERS: tuple[str, ...] = ("coma", "ppo", "sarsa")
 """The student learners the advised step drives."""
 
+
+def student_learner_config(config: Any, learner: str) -> ComaConfig | PPOConfig | SarsaConfig:
+    """The hyperparameters of student learner ``learner`` in a config with ``coma``, ``ppo`` and
+    ``sarsa`` fields (:class:`AdviseConfig`, ``LttConfig``)."""
+    return {"coma": config.coma, "ppo": config.ppo, "sarsa": config.sarsa}[learner]
+
+
+def drop_other_learners(doc: dict[str, Any], learner: str) -> dict[str, Any]:
+    """``doc`` (a config's ``asdict``) without the other learners' hyperparameters, as stored in
+    a manifest: adding a learner leaves the other learners' artefact ids alone."""
+    for other in ADVISED_LEARNERS:
+        if other != learner:
+            doc.pop(other)
+    return doc
+
+
 BUDGET_PER_AGENT: frozenset[str] = frozenset({"hfo"})
 """Env families whose budget is per agent (the original HFO ran one teacher process per agent,
 spec/pacman_hfo_original.md §2.8); elsewhere one pool is shared by all agents."""
@@ -241,11 +257,8 @@ class AdviseConfig:
     def to_dict(self, family: str, learner: str) -> dict[str, Any]:
         """The config as stored in a run's manifest: per-family defaults resolved, and only the
         student's own learner's hyperparameters (``learner`` = ``"coma"`` or ``"ppo"``)."""
-        doc = asdict(self)
+        doc = drop_other_learners(asdict(self), learner)
         doc["alternative_every"] = self.heuristic_config(family).alternative_every
-        for other in ("coma", "ppo", "sarsa"):  # only the student's own learner's settings
-            if other != learner:
-                doc.pop(other)
         method = METHODS.get(self.method)
         if method.reuse_rule is None:
             doc.pop("reuse_variant")  # only memory-based runs have one (older ids unchanged)
@@ -538,9 +551,7 @@ def _run(
     n_agents = len(agents)
     policy = loaded_tree.policy if loaded_tree is not None else None
     tree_id = loaded_tree.manifest.id if loaded_tree is not None else ""
-    learner_config = {"coma": config.coma, "ppo": config.ppo, "sarsa": config.sarsa}[
-        default_learner(loaded.env_id)
-    ]
+    learner_config = student_learner_config(config, default_learner(loaded.env_id))
     learner = make_learner(env, learner_config, child_seed(config.seed, "student"))
     if plan.init_policy is not None:
         learner.load_policy_state_dict(plan.init_policy)

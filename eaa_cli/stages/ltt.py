@@ -80,7 +80,13 @@ from eaa_cli.learners.coma import ComaConfig
 from eaa_cli.learners.ppo import PPOConfig
 from eaa_cli.learners.sarsa import SarsaConfig
 from eaa_cli.seeding import child_seed, make_rng, single_threaded
-from eaa_cli.stages.advise import ADVISED_LEARNERS, BUDGET_PER_AGENT, settings_family
+from eaa_cli.stages.advise import (
+    ADVISED_LEARNERS,
+    BUDGET_PER_AGENT,
+    drop_other_learners,
+    settings_family,
+    student_learner_config,
+)
 from eaa_cli.stages.executors import ExecutorName, open_executor
 from eaa_cli.stages.teachers import LoadedTeacher, default_learner, load_teacher, make_learner
 from eaa_cli.store import ArtifactStore, Manifest
@@ -208,15 +214,11 @@ class LttConfig:
 
     def learner_config(self, learner: str) -> ComaConfig | PPOConfig | SarsaConfig:
         """The session student's hyperparameters for learner ``coma``, ``ppo`` or ``sarsa``."""
-        return {"coma": self.coma, "ppo": self.ppo, "sarsa": self.sarsa}[learner]
+        return student_learner_config(self, learner)
 
     def to_dict(self, learner: str) -> dict[str, Any]:
         """The config as stored in the manifest: only the student's own learner's settings."""
-        doc = asdict(self)
-        for other in ("coma", "ppo", "sarsa"):
-            if other != learner:
-                doc.pop(other)
-        return doc
+        return drop_other_learners(asdict(self), learner)
 
 
 @dataclass(frozen=True)
@@ -482,7 +484,16 @@ def train_ltt(
             logger.info("LtT teacher %s already built; reusing it", build.id)
         else:
             build.metrics = _train(
-                config, settings, loaded, env, build, store, executor, jobs, address, progress,
+                config,
+                settings,
+                loaded,
+                env,
+                build,
+                store,
+                executor,
+                jobs,
+                address,
+                progress,
                 resume,
             )
             build.wall_time_s = time.perf_counter() - started
