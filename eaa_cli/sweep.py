@@ -171,6 +171,11 @@ STAGES.register("transfer", StageSpec("transfer", "run", _transfer_cls, ("teache
 _TREELESS_TRANSFER = ("scratch", "nn-transfer", "nn-pretrain")
 """Transfer methods that read no tree: their cells take only the teacher (as ``eaa transfer``
 without ``--tree``), whatever tree the panel's students name."""
+_TREELESS_ADVISE = ("qchange", "decay-reuse", "reuse-budget", "ltt", "random", "none")
+"""Advise methods that read no tree (unless ``teacher_mode = "tree"``): the baselines of Fig. 5.
+Their cells take only the teacher, as ``eaa advise --method M`` without ``--tree``, so a run built
+by hand is the sweep's cell. AA reads no tree either but keeps the students' tree: Fig. 4 pairs each
+AA run with its EAA twin on the same teacher and tree, and its runs were built that way."""
 
 # Measured on the 2-core reference machine with one other CPU-heavy job (load average ≈ 2), from
 # the wall times in its store: work units per second (units: see _work_units). Used only when the
@@ -884,7 +889,11 @@ class _Expander:
         deps: list[str] = []
         if teacher is not None:
             deps.append(self.teacher(pipe, teacher, figure))
-        if tree is not None and not (stage == "transfer" and run_method in _TREELESS_TRANSFER):
+        teacher_mode = s.get("teacher_mode", preset.get("teacher_mode", "network"))
+        treeless = (stage == "transfer" and run_method in _TREELESS_TRANSFER) or (
+            stage == "advise" and run_method in _TREELESS_ADVISE and teacher_mode != "tree"
+        )
+        if tree is not None and not treeless:
             deps.append(self.tree(pipe, tree, figure))
         learned = stage == "advise" and run_method == "ltt"
         unbuildable = None

@@ -126,6 +126,45 @@ def test_plan_expands_cells_and_predicts_the_stage_ids(built) -> None:
     assert missing.reason == "needs #9 (Learn to Teach)" and missing.id is None
 
 
+BASELINES = TINY.replace(
+    '[[panels]]\ntitle = "later"',
+    '[[panels]]\ntitle = "baselines"\nstudents = "s"\nseries = [\n'
+    '  { label = "Reusing budget", method = "reuse-budget", seeds = [0] },\n'
+    '  { label = "No advice", method = "none", seeds = [0] },\n]\n\n'
+    '[[panels]]\ntitle = "later"',
+)
+
+
+def test_baseline_cells_read_no_tree_and_are_the_hand_built_runs(tmp_path) -> None:
+    path = write(tmp_path / "pipes", BASELINES)
+    store = ArtifactStore(tmp_path / "store")
+    the_plan = plan([path], "quick", store)
+    assert run_plan(the_plan, store, jobs=1).ok
+    teacher, tree = store.resolve("quick-teacher-t").id, store.resolve("quick-tree-t").id
+    inputs = {
+        pc.cell.name: store.resolve(pc.id, kind="run").inputs
+        for pc in the_plan.by_status("todo")
+        if pc.cell.kind == "run"
+    }
+    # the memory baselines and no advice never read the students' tree, so their cells take
+    # only the teacher; EAA reads it, and AA keeps it (Fig. 4's EAA/AA pairs)
+    assert inputs["run s reuse-budget s0"] == [teacher]
+    assert inputs["run s none s0"] == [teacher]
+    assert inputs["run s eaa-early s0"] == [teacher, tree]
+    assert inputs["run s aa-early s1"] == [teacher, tree]
+    # `eaa advise` without --tree is the sweep's cell: it finds the run instead of building one
+    result = runner.invoke(
+        app,
+        ["--store", str(tmp_path / "store"), "advise", "--teacher", "quick-teacher-t"]
+        + ["--method", "reuse-budget", "--seed", "0", "--episodes", "8", "--budget", "40"]
+        + ["--eval-every", "4", "--eval-episodes", "2", "--json"],
+    )
+    assert result.exit_code == 0, result.output
+    cell_id = store.resolve("quick-run-s-reuse-budget-s0", kind="run").id
+    assert cell_id in result.output
+    assert len(store.list(kind="run")) == 4
+
+
 def test_rerun_of_a_finished_pipeline_does_no_work(built, monkeypatch) -> None:
     path, store, _ = built
     before = hashes(store)
