@@ -8,6 +8,7 @@ usage errors keep exit code 2. Set ``EAA_DEBUG=1`` to see the traceback of a use
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import logging
@@ -636,6 +637,14 @@ class DecayPer(str, Enum):
     follow = "follow"
 
 
+class TrainOn(str, Enum):
+    """What an advised PPO student (Pacman) trains on (``PPOConfig.train_on``)."""
+
+    executed_behaviour = "executed-behaviour"
+    executed = "executed"
+    sampled = "sampled"
+
+
 class TeacherMode(str, Enum):
     """Who advises: the teacher network, or its distilled tree alone."""
 
@@ -723,6 +732,15 @@ def advise_cmd(
         bool,
         typer.Option("--legacy-eval", help="Also evaluate with the original's mixed protocol."),
     ] = False,
+    train_on: Annotated[
+        TrainOn,
+        typer.Option(
+            "--train-on",
+            help="PPO students (Pacman): the executed action with the probability of whoever "
+            "chose it; with the student's own probability (diverges under EAA); or the "
+            "student's own sample (the original's buffer).",
+        ),
+    ] = TrainOn.executed_behaviour,
     allow_foreign_tree: Annotated[
         bool,
         typer.Option("--allow-foreign-tree", help="Accept a tree distilled from another teacher."),
@@ -738,9 +756,10 @@ def advise_cmd(
     eaa advise --teacher teacher-4room --tree tree-4room --episodes 500 --budget 2000 --name demo ;
     eaa advise --teacher teacher-4room --method ltt --ltt ltt-4room --seed 0
     """
-    from eaa_cli.stages.advise import AdviseConfig, advise
+    from eaa_cli.stages.advise import ADVISED_PPO, AdviseConfig, advise
 
     config = AdviseConfig(
+        ppo=dataclasses.replace(ADVISED_PPO, train_on=train_on.value),
         heuristic=heuristic.value,
         method=method.value,
         episodes=episodes,

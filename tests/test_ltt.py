@@ -33,6 +33,7 @@ from eaa_cli.advising.teacher import Teacher
 from eaa_cli.cli import app
 from eaa_cli.errors import ConfigError
 from eaa_cli.events import read_events, summarize
+from eaa_cli.learners.ppo import PPOConfig
 from eaa_cli.seeding import make_rng
 from eaa_cli.stages.advise import AdviseConfig, advise
 from eaa_cli.stages.ltt import (
@@ -386,11 +387,18 @@ _GOLDEN = {
     ("4room", "coma", "qchange", ()): "b0d721a559a37849",
     ("4room", "coma", "decay-reuse", (("reuse_variant", "zhu"),)): "5eaaa041c5e4460b",
     ("4room", "coma", "random", ()): "bb0c6c05de557332",
-    ("pacman", "ppo", "eaa", ()): "9c32228d508d0fd0",
+    # Pacman runs before the students' buffer took the advisor's probability (train_on
+    # "executed-behaviour"): the same hash with train_on="executed"
+    ("pacman", "ppo", "eaa", (("ppo", PPOConfig(n_envs=1, rollout_fragment_length=5000)),)): (
+        "9c32228d508d0fd0"
+    ),
+    ("pacman", "ppo", "eaa", ()): "dd3909d266c2af8e",
 }
 
 
-@pytest.mark.parametrize("key", list(_GOLDEN), ids=lambda k: f"{k[0]}-{k[2]}")
+@pytest.mark.parametrize(
+    "key", list(_GOLDEN), ids=lambda k: "-".join([k[0], k[2], *(e[0] for e in k[3])])
+)
 def test_other_methods_keep_their_stored_config(key) -> None:
     family, learner, method, extra = key
     doc = AdviseConfig(method=method, **dict(extra)).to_dict(family, learner)

@@ -227,6 +227,24 @@ def test_online_rollout_records_executed_or_sampled_actions() -> None:
     assert play("sampled").tolist() == [0, 1, 2]
 
 
+def test_advised_students_train_on_executed_actions_with_the_advisors_probability() -> None:
+    from eaa_cli.stages.ltt import LttConfig
+
+    assert AdviseConfig().ppo.train_on == "executed-behaviour"
+    assert LttConfig().ppo.train_on == "executed-behaviour"
+    assert TrainTeacherConfig(env="pacman-classic").ppo.train_on == "executed"
+    learner = PPOLearner(13, 4, AdviseConfig().ppo, seed=0)
+    rec = learner.online_recorder(500)
+    obs = np.zeros((1, 13), np.float32)
+    for proposal in (3, 1):  # its own sample, then an advised 3
+        logits = learner.step_logits(obs)
+        rec.step(np.array([3]), 1.0, obs, None, None, proposal=np.array([proposal]),
+                 terminated=False, truncated=False)  # fmt: skip
+    own = float(logits[0, 3] - np.log(np.exp(logits[0]).sum()))
+    assert rec.buffer.actions[:2, 0].tolist() == [3, 3]
+    assert rec.buffer.logp[:2, 0].tolist() == pytest.approx([own, 0.0], abs=1e-5)
+
+
 def test_feed_forward_teacher_skips_steps_once_its_budget_is_spent(store) -> None:
     teacher = Teacher(
         network=load_teacher(store, "pac-teacher").learner,
@@ -242,6 +260,24 @@ def test_feed_forward_teacher_skips_steps_once_its_budget_is_spent(store) -> Non
     assert teacher.budget == 0
     assert teacher.observe(obs, masks, None) == (None, None)
     assert teacher.advise(0, student_action=0, tree_input=None, training=True) is None
+
+
+def test_advise_train_on_flag_sets_the_students_buffer(store) -> None:
+    base = ["--store", str(store.root), "advise", "--teacher", "pac-teacher", "--tree", "pac-tree"]
+    base += ["--episodes", "2", "--eval-every", "2", "--eval-episodes", "1", "--json"]
+    ids = {}
+    for mode in ("executed-behaviour", "executed"):
+        result = runner.invoke(app, [*base, "--train-on", mode, "--name", f"pac-train-on-{mode}"])
+        assert result.exit_code == 0, result.output
+        run = store.resolve(f"pac-train-on-{mode}", kind="run")
+        assert run.config["ppo"]["train_on"] == mode
+        ids[mode] = run.id
+    assert ids["executed"] != ids["executed-behaviour"]  # a different algorithm, a different id
+    # the default is executed-behaviour: the same run, found again
+    result = runner.invoke(app, base)
+    assert result.exit_code == 0 and ids["executed-behaviour"] in result.output
+    bad = runner.invoke(app, [*base, "--train-on", "advice"])
+    assert bad.exit_code != 0 and "'advice' is not one of" in bad.output
 
 
 def test_bad_input_is_one_line_errors(store) -> None:

@@ -188,7 +188,7 @@ def test_config_defaults_are_the_originals() -> None:
         ({"num_sgd_iter": 0}, "'num_sgd_iter' must be an int >= 1; got 0."),
         (
             {"train_on": "advised"},
-            "'train_on' must be one of 'executed', 'sampled'; got 'advised'.",
+            "'train_on' must be one of 'executed', 'executed-behaviour', 'sampled'; got 'advised'.",
         ),
         (
             {"n_envs": 10},
@@ -423,6 +423,42 @@ def test_training_actions_follow_train_on() -> None:
         actions, logp = learner.training_actions(logits, sampled, executed)
         np.testing.assert_array_equal(actions, expected)
         np.testing.assert_allclose(logp, np.log(np.exp(logits)[[0, 1], expected]), rtol=1e-6)
+
+
+def test_executed_behaviour_gives_advised_rows_probability_one() -> None:
+    logits = np.log(np.array([[0.5, 0.25, 0.25], [0.1, 0.1, 0.8]]))
+    sampled, executed = np.array([0, 2]), np.array([0, 0])  # row 0: its own sample; row 1: advice
+    learner = PPOLearner(2, 3, PPOConfig(train_on="executed-behaviour"), seed=0)
+    actions, logp = learner.training_actions(logits, sampled, executed)
+    assert actions.tolist() == [0, 0]
+    np.testing.assert_allclose(logp, [np.log(0.5), 0.0], rtol=1e-6)
+
+
+def test_an_advised_action_the_student_never_takes_keeps_the_loss_finite() -> None:
+    # At the rollout the student gave the advised action 3 a log-prob of -200 (what Pacman EAA
+    # students reached with "executed" after ~30 updates); the current policy is uniform.
+    rollout = np.array([[200.0, 0.0, 0.0, 0.0]], dtype=np.float32)
+    current = torch.zeros((1, 4))
+    losses = {}
+    for mode in ("executed", "executed-behaviour"):
+        cfg = PPOConfig(train_on=mode)
+        learner = PPOLearner(2, 4, cfg, seed=0)
+        actions, logp = learner.training_actions(rollout, np.array([0]), np.array([3]))
+        loss, parts = ppo_loss(
+            current,
+            torch.zeros(1),
+            actions=torch.as_tensor(actions),
+            old_logp=torch.as_tensor(logp),
+            old_logits=torch.as_tensor(rollout),
+            advantages=torch.tensor([-1.0]),
+            value_targets=torch.zeros(1),
+            kl_coeff=0.0,
+            config=cfg,
+        )
+        losses[mode] = float(parts["policy_loss"])
+    assert losses["executed"] == float("inf")  # exp(-1.39 + 200) overflows
+    # ratio pi(3) = 0.25 under the advisor's probability 1; clipped at 0.8: -A * 0.8
+    assert losses["executed-behaviour"] == pytest.approx(0.8)
 
 
 # --------------------------------------------------------------------------------------------------

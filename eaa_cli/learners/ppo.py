@@ -52,9 +52,16 @@ Deviations
 3. Everything is seeded: network init through ``seeding.torch_init_seed(seed, "ppo")``, each
    update's minibatch order and dropout masks from generators derived from (seed, update index),
    action sampling from the ``rng`` the caller passes. The original seeds nothing.
-4. ``train_on`` = "executed" (default) trains an advised student on the action it executed (the
-   paper's Alg. 1, DESIGN §5.1); "sampled" keeps what the original's buffer held, the student's
-   own sampled action and its log-prob while the env executed the advice (spec §1.8).
+4. ``train_on`` says what an advised student's buffer records. "executed" trains it on the action
+   it executed (the paper's Alg. 1, DESIGN §5.1) with the log-prob its own policy gave that
+   action; "sampled" keeps what the original's buffer held, the student's own sampled action and
+   its log-prob while the env executed the advice (spec §1.8). "executed-behaviour" (what
+   ``advise`` uses) trains on the executed action with the log-prob of the policy that chose it:
+   the student's own where it executed its sample, 0 (probability 1) where the teacher, the
+   internal model or a memory chose it. So the ratio of an advised row is π(a|s) ≤ 1. With
+   "executed", a student that the internal model steers most of the time (Pacman EAA) records
+   advised actions its policy gives log-probs down to −200; exp(logp − old_logp) then overflows
+   and the network became NaN after ≈ 30 updates (≈ 1,500 episodes) in every Pacman EAA run.
 5. Rewards are scaled by ``reward_scale`` = 0.01 for the advantages and value targets. The
    original fed the raw ±500 scores (``clip_rewards=False``), so nearly every squared value error
    exceeded the clamp of 10 and the critic got almost no gradient: with 1.0 our teachers ended
@@ -174,8 +181,11 @@ class PPOConfig:
     reported unscaled). 0.01 keeps the value errors inside the clamp of ``vf_clip_param`` so the
     critic learns; 1.0 = the original's raw ±500 (``clip_rewards=False``), with which the critic
     gets almost no gradient and the teacher stalls far below the paper's return"""
-    train_on: Literal["sampled", "executed"] = "executed"
-    """what an advised student's buffer records: "executed" (Alg. 1) or "sampled" (original)"""
+    train_on: Literal["sampled", "executed", "executed-behaviour"] = "executed"
+    """what an advised student's buffer records (module notes, 4): "executed" (Alg. 1, the
+    student's log-prob), "executed-behaviour" (Alg. 1, the log-prob of whoever chose the action:
+    1 for advice; ``advise``'s default) or "sampled" (the original's buffer). A teacher executes
+    its own samples, so all three train it the same way"""
 
     def __post_init__(self) -> None:
         for name in ("lr", "clip_param", "vf_clip_param", "kl_target"):
@@ -209,9 +219,10 @@ class PPOConfig:
             raise ConfigError(
                 f"'bootstrap_truncated' must be a bool; got {self.bootstrap_truncated!r}."
             )
-        if self.train_on not in ("sampled", "executed"):
+        if self.train_on not in ("sampled", "executed", "executed-behaviour"):
             raise ConfigError(
-                f"'train_on' must be one of 'executed', 'sampled'; got {self.train_on!r}."
+                f"'train_on' must be one of 'executed', 'executed-behaviour', 'sampled'; got "
+                f"{self.train_on!r}."
             )
         if self.n_envs * self.rollout_fragment_length != self.train_batch_size:
             raise ConfigError(
@@ -729,17 +740,22 @@ class PPOLearner:
     ) -> tuple[NDArray[np.int64], NDArray[np.float32]]:
         """The actions a buffer records under ``config.train_on``, with their rollout log-probs.
 
-        "executed": the actions the env executed (advice included; paper Alg. 1); "sampled": the
-        student's own samples, as the original's RLlib buffer kept them (spec §1.8).
+        "executed": the actions the env executed (advice included; paper Alg. 1) with the
+        student's log-probs; "executed-behaviour": the same actions, with log-prob 0 where the
+        executed action is not the student's sample (a deterministic advisor chose it);
+        "sampled": the student's own samples, as the original's RLlib buffer kept them (spec
+        §1.8).
 
         Parameters
         ----------
         logits : (B, n_actions) the rollout logits of this step
         sampled, executed : (B,) the student's sampled and the executed actions
         """
-        chosen = executed if self.config.train_on == "executed" else sampled
-        chosen = np.asarray(chosen, dtype=np.int64)
+        mode = self.config.train_on
+        chosen = np.asarray(sampled if mode == "sampled" else executed, dtype=np.int64)
         logp = log_softmax(logits)[np.arange(chosen.shape[0]), chosen]
+        if mode == "executed-behaviour":
+            logp = np.where(chosen == np.asarray(sampled), logp, 0.0)
         return chosen, logp.astype(np.float32)
 
     # --- step-policy protocol (learners.policy.StepPolicy): one step of one game at a time ----

@@ -126,6 +126,11 @@ def drop_other_learners(doc: dict[str, Any], learner: str) -> dict[str, Any]:
     return doc
 
 
+ADVISED_PPO = PPOConfig(n_envs=1, rollout_fragment_length=5000, train_on="executed-behaviour")
+"""An advised PPO student (Pacman): the original's values (one game, an update every 5,000
+steps), trained on its executed actions with the behaviour policy's log-probs
+(``learners.ppo`` notes, 4)."""
+
 BUDGET_PER_AGENT: frozenset[str] = frozenset({"hfo"})
 """Env families whose budget is per agent (the original HFO ran one teacher process per agent,
 spec/pacman_hfo_original.md §2.8); elsewhere one pool is shared by all agents."""
@@ -194,11 +199,8 @@ class AdviseConfig:
     """the one seed every random draw derives from"""
     coma: ComaConfig = field(default_factory=ComaConfig)
     """the student's COMA hyperparameters (USAR; the original's values)"""
-    ppo: PPOConfig = field(
-        default_factory=lambda: PPOConfig(n_envs=1, rollout_fragment_length=5000)
-    )
-    """the student's PPO hyperparameters (Pacman; the original's values: one game, an update
-    every 5,000 steps)"""
+    ppo: PPOConfig = field(default_factory=lambda: ADVISED_PPO)
+    """the student's PPO hyperparameters (Pacman; :data:`ADVISED_PPO`)"""
     sarsa: SarsaConfig = field(default_factory=SarsaConfig)
     """the student's SARSA hyperparameters (HFO; the original's values)"""
 

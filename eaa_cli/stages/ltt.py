@@ -82,6 +82,7 @@ from eaa_cli.learners.sarsa import SarsaConfig
 from eaa_cli.seeding import child_seed, make_rng, single_threaded
 from eaa_cli.stages.advise import (
     ADVISED_LEARNERS,
+    ADVISED_PPO,
     BUDGET_PER_AGENT,
     drop_other_learners,
     settings_family,
@@ -170,9 +171,7 @@ class LttConfig:
     """the seed the perturbations, session seeds and reference episodes derive from"""
     coma: ComaConfig = field(default_factory=ComaConfig)
     """the session student's COMA hyperparameters (USAR; as ``advise``)"""
-    ppo: PPOConfig = field(
-        default_factory=lambda: PPOConfig(n_envs=1, rollout_fragment_length=5000)
-    )
+    ppo: PPOConfig = field(default_factory=lambda: ADVISED_PPO)
     """the session student's PPO hyperparameters (Pacman; as ``advise``)"""
     sarsa: SarsaConfig = field(default_factory=SarsaConfig)
     """the session student's SARSA hyperparameters (HFO; as ``advise``)"""
