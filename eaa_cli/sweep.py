@@ -172,7 +172,8 @@ _TREELESS_TRANSFER = ("scratch", "nn-transfer", "nn-pretrain")
 """Transfer methods that read no tree: their cells take only the teacher (as ``eaa transfer``
 without ``--tree``), whatever tree the panel's students name."""
 _TREELESS_ADVISE = ("qchange", "decay-reuse", "reuse-budget", "ltt", "random", "none")
-"""Advise methods that read no tree (unless ``teacher_mode = "tree"``): the baselines of Fig. 5.
+"""Advise methods that read no tree: the baselines of Fig. 5 (all but ``none`` refuse
+``teacher_mode = "tree"``, and ``none`` has no teacher).
 Their cells take only the teacher, as ``eaa advise --method M`` without ``--tree``, so a run built
 by hand is the sweep's cell. AA reads no tree either but keeps the students' tree: Fig. 4 pairs each
 AA run with its EAA twin on the same teacher and tree, and its runs were built that way."""
@@ -889,9 +890,8 @@ class _Expander:
         deps: list[str] = []
         if teacher is not None:
             deps.append(self.teacher(pipe, teacher, figure))
-        teacher_mode = s.get("teacher_mode", preset.get("teacher_mode", "network"))
         treeless = (stage == "transfer" and run_method in _TREELESS_TRANSFER) or (
-            stage == "advise" and run_method in _TREELESS_ADVISE and teacher_mode != "tree"
+            stage == "advise" and run_method in _TREELESS_ADVISE
         )
         if tree is not None and not treeless:
             deps.append(self.tree(pipe, tree, figure))

@@ -199,7 +199,7 @@ class AdviseConfig:
     """the one seed every random draw derives from"""
     coma: ComaConfig = field(default_factory=ComaConfig)
     """the student's COMA hyperparameters (USAR; the original's values)"""
-    ppo: PPOConfig = field(default_factory=lambda: ADVISED_PPO)
+    ppo: PPOConfig = ADVISED_PPO
     """the student's PPO hyperparameters (Pacman; :data:`ADVISED_PPO`)"""
     sarsa: SarsaConfig = field(default_factory=SarsaConfig)
     """the student's SARSA hyperparameters (HFO; the original's values)"""

@@ -171,7 +171,7 @@ class LttConfig:
     """the seed the perturbations, session seeds and reference episodes derive from"""
     coma: ComaConfig = field(default_factory=ComaConfig)
     """the session student's COMA hyperparameters (USAR; as ``advise``)"""
-    ppo: PPOConfig = field(default_factory=lambda: ADVISED_PPO)
+    ppo: PPOConfig = ADVISED_PPO
     """the session student's PPO hyperparameters (Pacman; as ``advise``)"""
     sarsa: SarsaConfig = field(default_factory=SarsaConfig)
     """the session student's SARSA hyperparameters (HFO; as ``advise``)"""
