@@ -176,6 +176,7 @@ module docstring is the manual.
 from __future__ import annotations
 
 import logging
+import struct
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -271,6 +272,13 @@ def _joint_masks() -> dict[tuple[bool, bool], NDArray[np.int8]]:
 
 
 _JOINT_MASKS = _joint_masks()
+
+_PACK_OBS = struct.Struct(f"{2 * N_FEATURES}f").pack
+"""Both learners' features as float32 bytes (rounded as a float32 array would be)."""
+_OBS_SHAPE = (2, N_FEATURES)
+_F32 = np.dtype(np.float32)
+_OUT_OF_TIME = int(HfoStatus.OUT_OF_TIME)
+_IN_GAME = int(HfoStatus.IN_GAME)
 
 # observation bounds: raw unums at 15, 18, 21; every other feature in [-1, 1]
 _UNUM_IDX = (15, 18, 21)
@@ -630,7 +638,7 @@ class HfoEnv(HfoInterface):
             noise=config.noise,
             rng=self.np_random,
         )
-        self._obs = np.zeros((2, N_FEATURES), np.float32)
+        self._obs: bytes = bytes(4 * 2 * N_FEATURES)  # the last features, packed as float32
 
     # ------------------------------------------------------------------------------------------
     # descriptive attributes
@@ -669,7 +677,7 @@ class HfoEnv(HfoInterface):
             sim.place()
             sim.last_ok = [False, False]
             for _ in range(self.config.warmup_cycles):  # HFO's post-terminal NOOP steps
-                if sim.cycle(NOOP, NOOP) != HfoStatus.IN_GAME:
+                if sim.cycle(NOOP, NOOP) != _IN_GAME:
                     break  # e.g. a ball placed at x = 0 pushed out by a collision
             else:
                 return self._start_episode()
@@ -733,10 +741,10 @@ class HfoEnv(HfoInterface):
 
     def _observe(self) -> tuple[NDArray[np.float32], NDArray[np.int8]]:
         sim = self._sim
-        obs = np.array(sim.features(), np.float32).reshape(2, N_FEATURES)
-        self._obs = obs
-        masks = _JOINT_MASKS[(sim.kickable(0), sim.kickable(1))].copy()
-        return obs.copy(), masks
+        packed = _PACK_OBS(*sim.features())
+        self._obs = packed
+        obs = np.ndarray(_OBS_SHAPE, _F32, packed).copy()
+        return obs, _JOINT_MASKS[sim.kickable_pair()].copy()
 
     def step_arrays(
         self, actions: Sequence[int] | NDArray[np.integer]
@@ -764,7 +772,7 @@ class HfoEnv(HfoInterface):
         status = sim.cycle(a0, a1)
         terminated = status in _TERMINAL
         truncated = False
-        if status == HfoStatus.OUT_OF_TIME:
+        if status == _OUT_OF_TIME:
             truncated = sim.t > self.config.episode_limit
             terminated = not truncated
         if terminated or truncated:
@@ -783,7 +791,7 @@ class HfoEnv(HfoInterface):
     def state(self) -> NDArray[np.float32]:
         """The global state, (48,) float32: offense_7's features, then offense_11's."""
         assert self._has_reset, "Call reset_arrays/reset before state()."
-        return self._obs.reshape(-1).copy()
+        return np.frombuffer(self._obs, np.float32).copy()
 
     def close(self) -> None:
         """Nothing to release."""

@@ -72,6 +72,12 @@ class HfoStatus(IntEnum):
     SERVER_DOWN = 5
 
 
+_IN_GAME = int(HfoStatus.IN_GAME)
+_GOAL = int(HfoStatus.GOAL)
+_CAPTURED = int(HfoStatus.CAPTURED_BY_DEFENSE)
+_OUT_OF_BOUNDS = int(HfoStatus.OUT_OF_BOUNDS)
+_OUT_OF_TIME = int(HfoStatus.OUT_OF_TIME)
+
 UNUMS: tuple[int, int, int, int] = (7, 11, 1, 2)
 """Uniform numbers by player index: offense 7, offense 11, goalie 1, field defender 2 (S§2.2)."""
 _GOALIE, _DEFENDER = 2, 3
@@ -487,7 +493,7 @@ class HfoSim:
         self.untouched = 0
         self.take_time = 0
         self.last_ok = [False, False]
-        self.status = int(HfoStatus.IN_GAME)
+        self.status = _IN_GAME
         self.since_catch = 1000
         self.fresh_server()
         # per-cycle scratch (filled by _prepare)
@@ -573,7 +579,7 @@ class HfoSim:
         self.untouched = 0
         self.take_time = 0
         self.since_catch = 1000
-        self.status = int(HfoStatus.IN_GAME)
+        self.status = _IN_GAME
 
     def snapshot(self) -> HfoState:
         """The current state as an immutable :class:`HfoState`."""
@@ -607,13 +613,26 @@ class HfoSim:
         self.take_time = int(state.take_time)
         self.last_ok = [bool(state.last_action_ok[0]), bool(state.last_action_ok[1])]
         self.since_catch = 1000
-        self.status = int(HfoStatus.IN_GAME)
+        self.status = _IN_GAME
 
     def kickable(self, i: int) -> bool:
         """Feature 5 of learner ``i``: the ball within 1.030 m (client-side kickable)."""
         dx = self.bx - self.px[i]
         dy = self.by - self.py[i]
         return dx * dx + dy * dy < CLIENT_KICKABLE * CLIENT_KICKABLE
+
+    def kickable_pair(self) -> tuple[bool, bool]:
+        """(:meth:`kickable` of learner 0, of learner 1)."""
+        bx, by = self.bx, self.by
+        px, py = self.px, self.py
+        dx = bx - px[0]
+        dy = by - py[0]
+        dx1 = bx - px[1]
+        dy1 = by - py[1]
+        return (
+            dx * dx + dy * dy < _CLIENT_KICKABLE2,
+            dx1 * dx1 + dy1 * dy1 < _CLIENT_KICKABLE2,
+        )
 
     # ------------------------------------------------------------------------------------------
     # one cycle
@@ -641,8 +660,7 @@ class HfoSim:
         # which wins); the order matters: turns, kicks and tackles draw noise
         bax = bay = 0.0
         dash = [0.0, 0.0, 0.0, 0.0]
-        for i in range(4):
-            kind, arg1, arg2 = cmds[i]
+        for i, (kind, arg1, arg2) in enumerate(cmds):
             if kind == _C_DASH:
                 dash[i] = arg1
             elif kind == _C_TURN:
@@ -876,16 +894,16 @@ class HfoSim:
         ):
             grad = (by - prev_by) / (bx - prev_bx)
             if abs(prev_by + grad * (GOAL_TEST_X - prev_bx)) <= GOAL_TEST_HALF_WIDTH:
-                return int(HfoStatus.GOAL)
+                return _GOAL
         # 2. OUT_OF_BOUNDS on the previous ball position (fires one cycle late)
         if prev_bx < 0.0 or prev_bx > PITCH_HALF_LENGTH or abs(prev_by) > PITCH_HALF_WIDTH:
-            return int(HfoStatus.OUT_OF_BOUNDS)
+            return _OUT_OF_BOUNDS
         # 3. CAPTURED: the defense held the ball for TURNOVER_TIME = 2 cycles
         if self.take_time >= 2:
-            return int(HfoStatus.CAPTURED_BY_DEFENSE)
+            return _CAPTURED
         # 4. OUT_OF_TIME
         if self.untouched > self.untouched_limit or self.t > self.episode_limit:
-            return int(HfoStatus.OUT_OF_TIME)
+            return _OUT_OF_TIME
         # 5. counters: scan offense 7, 11, then goalie, defender
         self.untouched += 1
         offense_poss = False
@@ -902,11 +920,11 @@ class HfoSim:
                     offense_poss = False
                     self.take_time += 1
                     if i == _GOALIE:
-                        return int(HfoStatus.CAPTURED_BY_DEFENSE)
+                        return _CAPTURED
                     break
         if offense_poss:
             self.take_time = 0
-        return int(HfoStatus.IN_GAME)
+        return _IN_GAME
 
     # ------------------------------------------------------------------------------------------
     # client side: shared world model of this cycle
@@ -1182,14 +1200,21 @@ class HfoSim:
             return self._intercept(i)
         # --- formation: home position of the ball at the ball step, offside-clipped
         # (min / max written as comparisons that pick the same operand as the builtins)
-        bsx, bsy = self._ball_at(min(r))
-        if UNUMS[i] == 11:  # CenterForward
+        t = min(r)  # >= 0; the ball at step t (_ball_at)
+        fb = _FB[t if t < _HORIZON else _HORIZON]
+        bx, by = self.bx, self.by
+        bsx = bx + self.bvx * fb
+        bsy = by + self.bvy * fb
+        if i == 1:  # unum 11, CenterForward
             hx = 0.644 * bsx + 13.5
             hy = 0.55 * bsy - 0.2
         else:  # unum 7, OffensiveHalf
             hx = 0.761 * bsx + 0.134 * bsy - 0.3
             hy = 0.079 * bsx + 0.442 * bsy - 12.3
-        line = self._offside_line()
+        px = self.px
+        gx, dfx = px[_GOALIE], px[_DEFENDER]  # offside line (_offside_line)
+        second_last = dfx if dfx < gx else gx
+        line = second_last if second_last > bx else bx
         cap = (bsx if bsx > line else line) - 1.0
         if cap < hx:
             hx = cap
@@ -1204,13 +1229,13 @@ class HfoSim:
         dball = self._dball[i]
         if mate_kicks and dball < 20.0:
             power = 49.5
-        elif self.px[i] > line:
+        elif px[i] > line:
             power = 100.0
         else:
             power = 76.5
         thr = 0.1 * dball
         cmd = self._go_to(i, hx, hy, thr if thr > 1.0 else 1.0, power)
-        return self._turn_to(i, self.bx, self.by) if cmd is None else cmd
+        return self._turn_to(i, bx, by) if cmd is None else cmd
 
     # --- SHOOT (§4.3) --------------------------------------------------------------------------
 
@@ -1349,18 +1374,19 @@ class HfoSim:
             v0_l.append(v0)
         n_speeds = 1 + int((BALL_SPEED_MAX + 1e-9 - min(v0_l)) / 0.3)
         steps = _SHOOT_SPEED_STEPS_F[:n_speeds]  # +0.3 steps up to 3.0 (§4.3 item 2)
-        raw = [[v0 + st for st in steps] for v0 in v0_l]
         if not want_any:
             # nearly every shot from afar can be intercepted: prove that course by course
             # (early exits) before the vectorised search, which is needed only to rank
-            courses = [
-                (ux_l[r], uy_l[r], sp if sp <= BALL_SPEED_MAX else BALL_SPEED_MAX, d_l[r])
-                for r in range(25)
-                for sp in raw[r]
-                if sp <= BALL_SPEED_MAX + 1e-9
-            ]
+            courses = []
+            for u_x, u_y, v0, dist in zip(ux_l, uy_l, v0_l, d_l, strict=True):
+                for st in steps:
+                    sp = v0 + st
+                    if sp <= BALL_SPEED_MAX + 1e-9:
+                        sp = sp if sp <= BALL_SPEED_MAX else BALL_SPEED_MAX
+                        courses.append((u_x, u_y, sp, dist))
             if not any(self._courses_safe(courses, defender_zone=True, first_only=True)):
                 return None, None
+        raw = [[v0 + st for st in steps] for v0 in v0_l]
         ty = np.array(ty_l)[:, None]
         d = np.array(d_l)[:, None]
         ux = np.array(ux_l)[:, None]
@@ -1559,20 +1585,36 @@ class HfoSim:
 
         numpy's arctan2 / arcsin differ from math's in the last bits, so a gap within 1e-9 rad
         of its margin (the two libraries disagree by ~1e-15) is decided by the numpy version.
+        An opponent whose blocked arc holds the first and the last course with 1e-9 rad to
+        spare (no wrap between them) blocks every course in both versions: False at once.
         """
         sqrt, atan2 = math.sqrt, math.atan2
+        px, py = self.px, self.py
+        dx = PITCH_HALF_LENGTH - x
+        ahead = dx > 0.0  # the courses' angles then rise from the first to the last (< pi)
+        first = last = 0.0
+        if ahead:
+            first = atan2(_CAN_SHOOT_Y_F[0] - y, dx)
+            last = atan2(_CAN_SHOOT_Y_F[-1] - y, dx)
         opps = []
         for k, ctrl in ((_GOALIE, CATCHABLE_AREA_LENGTH), (_DEFENDER, KICKABLE_AREA)):
-            ox = self.px[k] - x
-            oy = self.py[k] - y
+            ox = px[k] - x
+            oy = py[k] - y
             od = sqrt(ox * ox + oy * oy)
             if od > 20.0:
                 continue  # clears every course
             r = ctrl / (od if od >= 1e-9 else 1e-9)
-            opps.append((atan2(oy, ox), _DEG_20 + math.asin(1.0 if r > 1.0 else r)))
+            phi = atan2(oy, ox)
+            margin = _DEG_20 + math.asin(1.0 if r > 1.0 else r)
+            if ahead:
+                lo = (first - phi + _PI) % _TWO_PI - _PI
+                hi = (last - phi + _PI) % _TWO_PI - _PI
+                inner = margin - 1e-9
+                if lo <= hi and -inner < lo and hi < inner:
+                    return False
+            opps.append((phi, margin))
         if not opps:
             return True
-        dx = PITCH_HALF_LENGTH - x
         for yc in _CAN_SHOOT_Y_F:
             shot = atan2(yc - y, dx)
             for phi, margin in opps:
@@ -1604,14 +1646,22 @@ class HfoSim:
         return clear.any(1)
 
     def _dribble(self, i: int) -> tuple[int, float, float]:
-        """Short-dribble chain action of length 1 (§4.5) over 16 directions x 3 dash counts."""
+        """Short-dribble chain action of length 1 (§4.5) over 16 directions x 3 dash counts.
+
+        A candidate survives when it passes the kick tests and no opponent that can interfere
+        (within 20 m, not more than 4 m behind the ball) reaches the trap point before it: its
+        steps, n_dash + 2 * turn (:meth:`_turn_needed`; the goalie's control radius is the catch
+        area inside the penalty area), must exceed the candidate's step limit.
+        """
         if self.dribble_preprocess_wins:
             pre = self._dribble_preprocess(i)
             if pre is not None:
                 return pre
-        x, y, vx, vy, body = self.px[i], self.py[i], self.pvx[i], self.pvy[i], self.body[i]
+        px, py, pvx, pvy = self.px, self.py, self.pvx, self.pvy
+        x, y, vx, vy, body = px[i], py[i], pvx[i], pvy[i], self.body[i]
         bx, by, bvx, bvy = self.bx, self.by, self.bvx, self.bvy
         sqrt, cos, sin = math.sqrt, math.cos, math.sin
+        dash_d = _DASH_D
         # --- turns after the kick cycle (speed decaying), at most 2; backward dirs dropped
         s = sqrt(vx * vx + vy * vy) * PLAYER_DECAY
         t1 = _PI / (1.0 + INERTIA_MOMENT * s) + 1e-9
@@ -1619,9 +1669,19 @@ class HfoSim:
         a_max = self._max_accel(i)
         a_max2 = a_max * a_max
         own_half = x < 16.0
+        # opponents that can interfere: (x, y, vx, vy, cos body, sin body, is the goalie)
+        opps = []
+        for k in (_GOALIE, _DEFENDER):
+            ox, oy = px[k], py[k]
+            if (ox - x) ** 2 + (oy - y) ** 2 > 400.0 or ox < bx - 4.0:
+                continue
+            ob = self.body[k]
+            opps.append((ox, oy, pvx[k], pvy[k], cos(ob), sin(ob), k == _GOALIE))
         # --- candidates in the order direction k, then dash count 4, 3, 2 (argmax ties pick
         # the first); each test in turn drops a candidate, as the vectorised mask would
-        cands = []  # (tx, ty, wx, wy, drift factor, interception step limit)
+        cands = []  # surviving (tx, ty, wx, wy)
+        bases = []  # their field values without the shot bonus (`_field_base`, inlined)
+        near = []  # indices of those within 17 m of the goal
         # the player's drift point after n cycles, x + vx * fp(n), per number of turns and
         # dash count (the first two terms of tx, added in the same order)
         drift = [
@@ -1655,102 +1715,62 @@ class HfoSim:
                 cy = by + wy - y - vy
                 if not cx * cx + cy * cy >= _DR_CLEAR2:  # the kicked ball must not hit the kicker
                     continue
-                cands.append((tx, ty, wx, wy, fpn, n + (tx < 30.0)))
-        px, py = self.px, self.py
-        for k in (_GOALIE, _DEFENDER):
-            ox, oy = px[k], py[k]
-            if (ox - x) ** 2 + (oy - y) ** 2 > 400.0 or ox < bx - 4.0 or not cands:
-                continue
-            cands = self._dribble_safe(k, cands)
+                limit = n + (tx < 30.0)  # interception step limit
+                for ox, oy, ovx, ovy, ocb, osb, goalie in opps:
+                    ctrl = KICKABLE_AREA
+                    if goalie and tx >= PENALTY_AREA_X and abs(ty) <= PENALTY_AREA_HALF_WIDTH:
+                        ctrl = CATCHABLE_AREA_LENGTH
+                    ddx = tx - ox - ovx * fpn
+                    ddy = ty - oy - ovy * fpn
+                    dd = sqrt(ddx * ddx + ddy * ddy)
+                    # n_dash + 2 * turn, one element at a time (np.minimum(a, b) picks b only
+                    # when b < a); n_dash > limit already decides (n_dash = bisect_left(D, cover))
+                    cover = dd - 0.5 * ctrl - 0.2
+                    if cover > dash_d[limit]:
+                        continue
+                    n_dash = bisect_left(dash_d, cover)
+                    if n_dash + 2 <= limit:
+                        break
+                    dist = dd + 1e-9
+                    cos_err = (ddx * ocb + ddy * osb) / dist
+                    r = ctrl / dist
+                    if r > 1.0:
+                        r = 1.0
+                    cos_tol = sqrt(1.0 - r * r)
+                    if cos_tol > _COS_12:
+                        cos_tol = _COS_12
+                    if not n_dash + 2 * (cos_err < cos_tol) > limit:
+                        break
+                else:
+                    gdx = PITCH_HALF_LENGTH - tx
+                    gd = sqrt(gdx * gdx + ty * ty)
+                    m = 40.0 - gd
+                    if gd <= 17.0:
+                        near.append(len(cands))
+                    bases.append(tx + (m if m > 0.0 else 0.0))
+                    cands.append((tx, ty, wx, wy))
         if cands:
             # the first candidate of the largest field value; a shot bonus (+1e6) outweighs
             # any position, so the shot test runs near the goal only, best value first, until
-            # one candidate can shoot (ties keep the lower index, as argmax does)
-            # field values without the shot bonus (`_field_base`, inlined)
-            bases = []
-            near = []
-            for c in range(len(cands)):
-                tx, ty = cands[c][0], cands[c][1]
-                gdx = PITCH_HALF_LENGTH - tx
-                gd = sqrt(gdx * gdx + ty * ty)
-                m = 40.0 - gd
-                bases.append(tx + (m if m > 0.0 else 0.0))
-                if gd <= 17.0:
-                    near.append(c)
+            # one candidate can shoot (ties keep the lower index, as argmax does); the ball's
+            # own shot bonus matters only when the best value lies in (here, here + 1e6]
             here, here_near = self._field_base(bx, by)
-            # argmax = the first index of the maximum: max() keeps the first of equal values
-            if len(near) > 2:
-                # many shot tests: one vectorised call for all of them (and the ball's)
-                xs = [cands[c][0] for c in near] + [bx]
-                ys = [cands[c][1] for c in near] + [by]
-                shoots = self._can_shoot_from(np.array(xs), np.array(ys)).tolist()
-                values = bases[:]
-                for c, can in zip(near, shoots, strict=False):
-                    values[c] += 1e6 if can else 0.0
-                if here_near:
-                    here += 1e6 if shoots[-1] else 0.0
-                best_value = max(values)
-                best = values.index(best_value)
-            else:
-                # few: test near the goal only, best value first, until one candidate can
-                # shoot (its +1e6 outweighs any position; ties keep the lower index)
-                near.sort(key=lambda c: (-(bases[c] + 1e6), c))
-                best = -1
-                for c in near:
-                    if self._can_shoot_at(cands[c][0], cands[c][1]):
-                        best = c
-                        best_value = bases[c] + 1e6
-                        break
-                if best < 0:
-                    best_value = max(bases)
-                    best = bases.index(best_value)
-                if here_near and best_value > here and not best_value > here + 1e6:
-                    here += 1e6 if self._can_shoot_at(bx, by) else 0.0
+            near.sort(key=lambda c: (-(bases[c] + 1e6), c))
+            best = -1
+            can_shoot = self._can_shoot_at
+            for c in near:
+                if can_shoot(cands[c][0], cands[c][1]):
+                    best = c
+                    best_value = bases[c] + 1e6
+                    break
+            if best < 0:
+                best_value = max(bases)  # max() keeps the first of equal values
+                best = bases.index(best_value)
+            if here_near and best_value > here and not best_value > here + 1e6:
+                here += 1e6 if can_shoot(bx, by) else 0.0
             if best_value > here:
                 return self._kick_to(i, cands[best][2], cands[best][3])
         return self._hold(i, (_GOALIE, _DEFENDER))
-
-    def _dribble_safe(
-        self, k: int, cands: list[tuple[float, float, float, float, float, int]]
-    ) -> list[tuple[float, float, float, float, float, int]]:
-        """The dribble candidates opponent k cannot reach before the trap: its steps to the
-        trap point, n_dash + 2 * turn (:meth:`_turn_needed`; the goalie's control radius is the
-        catch area inside the penalty area), must exceed the candidate's step limit."""
-        ox, oy, ovx, ovy = self.px[k], self.py[k], self.pvx[k], self.pvy[k]
-        cb = math.cos(self.body[k])
-        sb = math.sin(self.body[k])
-        goalie = k == _GOALIE
-        sqrt = math.sqrt
-        dash_d = _DASH_D
-        keep = []
-        for cand in cands:
-            tx, ty, _, _, fpn, limit = cand
-            ctrl = KICKABLE_AREA
-            if goalie and tx >= PENALTY_AREA_X and abs(ty) <= PENALTY_AREA_HALF_WIDTH:
-                ctrl = CATCHABLE_AREA_LENGTH
-            ddx = tx - ox - ovx * fpn
-            ddy = ty - oy - ovy * fpn
-            dd = sqrt(ddx * ddx + ddy * ddy)
-            # n_dash + 2 * turn, one element at a time (np.minimum(a, b) picks b only when b < a);
-            # n_dash > limit already decides (n_dash = bisect_left(dash_d, cover))
-            cover = dd - 0.5 * ctrl - 0.2
-            if cover > dash_d[limit]:
-                keep.append(cand)
-                continue
-            n_dash = bisect_left(dash_d, cover)
-            if n_dash + 2 <= limit:
-                continue
-            dist = dd + 1e-9
-            cos_err = (ddx * cb + ddy * sb) / dist
-            r = ctrl / dist
-            if r > 1.0:
-                r = 1.0
-            cos_tol = sqrt(1.0 - r * r)
-            if cos_tol > _COS_12:
-                cos_tol = _COS_12
-            if n_dash + 2 * (cos_err < cos_tol) > limit:
-                keep.append(cand)
-        return keep
 
     def _dribble_preprocess(self, i: int) -> tuple[int, float, float] | None:
         """agent2d doPreprocess (§4.5), used only with dribble_preprocess_wins=True."""
@@ -1833,7 +1853,8 @@ class HfoSim:
                 ix, iy = self._reach_x[g], self._reach_y[g]
                 thr = 0.1 * d + 1.0
                 if (
-                    _in_penalty_area(ix, iy, thr)
+                    ix >= PENALTY_AREA_X + thr  # _in_penalty_area(ix, iy, thr)
+                    and abs(iy) <= PENALTY_AREA_HALF_WIDTH - thr
                     and ix <= PITCH_HALF_LENGTH
                     and opp_min > self_min - 2
                 ):
@@ -1852,7 +1873,11 @@ class HfoSim:
             ball_t = 0
         else:
             ball_t = opp_min if opp_min < mate_min else mate_min
-        b_x, b_y = self._ball_at(ball_t)
+        # the ball at step ball_t >= 0 (_ball_at)
+        bvx, bvy = self.bvx, self.bvy
+        fb = _FB[ball_t if ball_t < _HORIZON else _HORIZON]
+        b_x = bx + bvx * fb
+        b_y = by + bvy * fb
         side = 1.0 if b_y >= 0.0 else -1.0
         post_y = side * GOAL_HALF_WIDTH
         if (
@@ -1863,7 +1888,9 @@ class HfoSim:
         elif b_x > 44.5 and abs(b_y) > 9.01:
             tx, ty = 49.8, side * 6.91
         else:
-            fx, fy = self._ball_at(5 if 5 < ball_t else ball_t)
+            fb = _FB[5 if 5 < ball_t else ball_t]  # the ball at step min(5, ball_t)
+            fx = bx + bvx * fb
+            fy = by + bvy * fb
             denom = 59.5 - fx
             yy = fy * (59.5 - 49.8) / denom if denom > 1e-6 else fy
             yy = yy if yy < 6.51 else 6.51  # max(-6.51, min(6.51, yy))
@@ -1898,8 +1925,9 @@ class HfoSim:
             and (self_min <= 3 or (self_min <= mate_min and self_min < opp_min + 3))
         ):
             return self._intercept(j)
-        bsx, bsy = self._ball_at(min(r))
-        hx, hy = _defender_home(bsx, bsy)
+        t = min(r)  # >= 0; the ball at step t (_ball_at)
+        fb = _FB[t if t < _HORIZON else _HORIZON]
+        hx, hy = _defender_home(bx + self.bvx * fb, by + self.bvy * fb)
         if PITCH_HALF_LENGTH - 1.0 < hx:
             hx = PITCH_HALF_LENGTH - 1.0
         power = 100.0 if bx > self.px[j] else 76.5
@@ -1919,30 +1947,45 @@ class HfoSim:
         atan2 = math.atan2
         x0, x1, gx, dfx = px
         y0, y1, gy, dfy = py
-        # normalised positions (clipped to [-1, 1] as _clip1 does)
-        nx = []
-        for v in px:
-            v = (v - X_MIN) * _X_SCALE - 1.0
-            nx.append(-1.0 if v < -1.0 else (1.0 if v > 1.0 else v))
-        ny = []
-        for v in py:
-            v = v / Y_MAX
-            ny.append(-1.0 if v < -1.0 else (1.0 if v > 1.0 else v))
+        # normalised positions by player index (clipped to [-1, 1] as _clip1 does)
+        v = (x0 - X_MIN) * _X_SCALE - 1.0
+        nx0 = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+        v = (x1 - X_MIN) * _X_SCALE - 1.0
+        nx1 = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+        v = (gx - X_MIN) * _X_SCALE - 1.0
+        nxg = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+        v = (dfx - X_MIN) * _X_SCALE - 1.0
+        nxd = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+        v = y0 / Y_MAX
+        ny0 = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+        v = y1 / Y_MAX
+        ny1 = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+        v = gy / Y_MAX
+        nyg = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+        v = dfy / Y_MAX
+        nyd = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
         v = (bx - X_MIN) * _X_SCALE - 1.0
         nbx = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
         v = by / Y_MAX
         nby = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+        # each opponent's (x, y, unum) features; the nearer one is listed first (goalie on a tie)
+        opp_g = (nxg, nyg, _UNUMS_F[_GOALIE])
+        opp_d = (nxd, nyd, _UNUMS_F[_DEFENDER])
         # per attacker: distances to goalie / defender, the two blockers' angular cuts
         # phi -+ atan(OPEN_HALF_WIDTH / d) (shared by the goal opening and the pass opening),
         # goal opening (every blocker counts: max_d = 1e9), closest opponent
         geo = []
         for x, y in ((x0, y0), (x1, y1)):
-            dg = sqrt((gx - x) ** 2 + (gy - y) ** 2)
-            dd = sqrt((dfx - x) ** 2 + (dfy - y) ** 2)
-            phi = atan2(gy - y, gx - x)
+            gdx = gx - x
+            gdy = gy - y
+            ddx = dfx - x
+            ddy = dfy - y
+            dg = sqrt(gdx**2 + gdy**2)
+            dd = sqrt(ddx**2 + ddy**2)
+            phi = atan2(gdy, gdx)
             h = atan2(OPEN_HALF_WIDTH, dg)
             lo_g, hi_g = phi - h, phi + h
-            phi = atan2(dfy - y, dfx - x)
+            phi = atan2(ddy, ddx)
             h = atan2(OPEN_HALF_WIDTH, dd)
             lo_d, hi_d = phi - h, phi + h
             dgx = PITCH_HALF_LENGTH - x
@@ -1957,37 +2000,42 @@ class HfoSim:
             v = (dg if dg <= dd else dd) * _D_SCALE - 1.0  # min(dg, dd) picks dg on a tie
             closest = -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
             geo.append((dg, dd, lo_g, hi_g, lo_d, hi_d, 2.0 * goal_open / _PI - 1.0, closest))
+        # the teammate distance is the same from both ends ((-a)^2 = a^2)
+        tdx = x1 - x0
+        tdy = y1 - y0
+        max_d = sqrt(tdx * tdx + tdy * tdy)
         ck = _CLIENT_KICKABLE2
+        last_ok = self.last_ok
+        stamina = self.stamina
+        body = self.body
         out: list[float] = []
-        for i in (0, 1):
-            j = 1 - i
-            x, y = px[i], py[i]
+        for i, x, y, nxi, nyi, nxj, nyj, unum_j, mate_dx, mate_dy in (
+            (0, x0, y0, nx0, ny0, nx1, ny1, _UNUMS_F[1], tdx, tdy),
+            (1, x1, y1, nx1, ny1, nx0, ny0, _UNUMS_F[0], x0 - x1, y0 - y1),
+        ):
             dg, dd, lo_g, hi_g, lo_d, hi_d, open_i, closest_i = geo[i]
             dgx = PITCH_HALF_LENGTH - x
-            tdx = px[j] - x
-            tdy = py[j] - y
-            tm_ang = atan2(tdy, tdx)
-            max_d = sqrt(tdx * tdx + tdy * tdy)
-            pass_open = _largest_gap2(
-                tm_ang - _PI / 4,
-                tm_ang + _PI / 4,
-                lo_g if dg < max_d else _INF,
-                hi_g if dg < max_d else _INF,
-                lo_d if dd < max_d else _INF,
-                hi_d if dd < max_d else _INF,
-            )
+            tm_ang = atan2(mate_dy, mate_dx)
+            if dg < max_d or dd < max_d:
+                pass_open = _largest_gap2(
+                    tm_ang - _PI / 4,
+                    tm_ang + _PI / 4,
+                    lo_g if dg < max_d else _INF,
+                    hi_g if dg < max_d else _INF,
+                    lo_d if dd < max_d else _INF,
+                    hi_d if dd < max_d else _INF,
+                )
+            else:  # both cuts (inf, inf): the whole interval
+                pass_open = (tm_ang + _PI / 4) - (tm_ang - _PI / 4)
             if pass_open > _PI / 2:
                 pass_open = _PI / 2
-            if dg <= dd:
-                first, second = _GOALIE, _DEFENDER
-            else:
-                first, second = _DEFENDER, _GOALIE
+            first, second = (opp_g, opp_d) if dg <= dd else (opp_d, opp_g)
             v = sqrt(dgx * dgx + y * y) * _D_SCALE - 1.0
-            geo_j = geo[j]
+            geo_j = geo[1 - i]
             out += (
-                nx[i],
-                ny[i],
-                self.body[i] / _PI,
+                nxi,
+                nyi,
+                body[i] / _PI,
                 nbx,
                 nby,
                 1.0 if (bx - x) ** 2 + (by - y) ** 2 < ck else -1.0,
@@ -1998,16 +2046,12 @@ class HfoSim:
                 geo_j[6],
                 geo_j[7],
                 2.0 * pass_open / _PI - 1.0,
-                nx[j],
-                ny[j],
-                _UNUMS_F[j],
-                nx[first],
-                ny[first],
-                _UNUMS_F[first],
-                nx[second],
-                ny[second],
-                _UNUMS_F[second],
-                1.0 if self.last_ok[i] else -1.0,
-                2.0 * self.stamina[i] / STAMINA_MAX - 1.0,
+                nxj,
+                nyj,
+                unum_j,
+                *first,
+                *second,
+                1.0 if last_ok[i] else -1.0,
+                2.0 * stamina[i] / STAMINA_MAX - 1.0,
             )
         return out
