@@ -453,3 +453,19 @@ def test_ray_executor_without_ray_is_a_one_line_error(built, tmp_path, monkeypat
     assert result.exit_code == 1
     assert result.output.startswith("error: Ray is not installed; install the [ray] extra")
     assert "Traceback" not in result.output
+
+
+def test_the_pacman_reference_pipeline_shares_fig5s_cells(tmp_path) -> None:
+    store = ArtifactStore(tmp_path / "empty")
+    alone = plan([resolve_pipeline("fig5-pacman")], "paper", store)
+    stages = [pc.cell.stage for pc in alone.by_status("todo")]
+    assert stages.count("train-teacher") == 1 and stages.count("distill") == 1
+    assert stages.count("advise") == 6 * 3  # EAA-M, 3 memory baselines, random, none x 3 seeds
+    papers = [resolve_pipeline(f"fig{n}") for n in (4, 5)]
+    without = {pc.cell.key for pc in plan(papers, "paper", store).by_status("todo")}
+    with_it = {
+        pc.cell.key
+        for pc in plan([*papers, resolve_pipeline("fig5-pacman")], "paper", store).by_status("todo")
+    }
+    added = with_it - without
+    assert len(added) == 2 * 3  # only random and no advice are new; the rest are Fig. 4/5 cells
