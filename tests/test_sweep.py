@@ -461,11 +461,9 @@ def test_the_pacman_reference_pipeline_shares_fig5s_cells(tmp_path) -> None:
     stages = [pc.cell.stage for pc in alone.by_status("todo")]
     assert stages.count("train-teacher") == 1 and stages.count("distill") == 1
     assert stages.count("advise") == 6 * 3  # EAA-M, 3 memory baselines, random, none x 3 seeds
-    papers = [resolve_pipeline(f"fig{n}") for n in (4, 5)]
-    without = {pc.cell.key for pc in plan(papers, "paper", store).by_status("todo")}
-    with_it = {
-        pc.cell.key
-        for pc in plan([*papers, resolve_pipeline("fig5-pacman")], "paper", store).by_status("todo")
+    papers = plan([resolve_pipeline(f"fig{n}") for n in (4, 5)], "paper", store)
+    # cell keys are content keys, so they compare across plans
+    added = {pc.cell.key for pc in alone.by_status("todo")} - {
+        pc.cell.key for pc in papers.by_status("todo")
     }
-    added = with_it - without
     assert len(added) == 2 * 3  # only random and no advice are new; the rest are Fig. 4/5 cells
