@@ -460,10 +460,12 @@ def test_the_pacman_reference_pipeline_shares_fig5s_cells(tmp_path) -> None:
     alone = plan([resolve_pipeline("fig5-pacman")], "paper", store)
     stages = [pc.cell.stage for pc in alone.by_status("todo")]
     assert stages.count("train-teacher") == 1 and stages.count("distill") == 1
-    assert stages.count("advise") == 6 * 3  # EAA-M, 3 memory baselines, random, none x 3 seeds
+    assert stages.count("train-ltt") == 1
+    # EAA with 4 heuristics, 3 memory baselines, LtT, random, none x 3 seeds
+    assert stages.count("advise") == 10 * 3
     papers = plan([resolve_pipeline(f"fig{n}") for n in (4, 5)], "paper", store)
     # cell keys are content keys, so they compare across plans
-    added = {pc.cell.key for pc in alone.by_status("todo")} - {
-        pc.cell.key for pc in papers.by_status("todo")
-    }
-    assert len(added) == 2 * 3  # only random and no advice are new; the rest are Fig. 4/5 cells
+    in_papers = {pc.cell.key for pc in papers.by_status("todo")}
+    added = [pc.cell for pc in alone.by_status("todo") if pc.cell.key not in in_papers]
+    # only LtT (its teacher and 3 students), random and no advice are new; the rest are Fig. 4/5 cells
+    assert sorted(c.stage for c in added) == ["advise"] * 9 + ["train-ltt"]
