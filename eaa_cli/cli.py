@@ -177,6 +177,8 @@ def envs_list(
                 "feature_names": list(env.feature_names),
             }
         )
+        if hasattr(env, "sim_core"):  # HFO: the compiled or the pure-Python simulator core
+            rows[-1]["simulator"] = {"kind": env.sim_core.kind, "reason": env.sim_core.reason}
     if as_json:
         _print_json(rows)
         return
@@ -194,6 +196,9 @@ def envs_list(
             r["description"],
         )
     console.print(table)
+    for r in rows:
+        if "simulator" in r:
+            console.print(f"{r['id']} simulator core: {r['simulator']['reason']}", highlight=False)
     if features:
         for r in rows:
             console.print(f"[bold]{r['id']}[/bold] features:")

@@ -467,5 +467,5 @@ def test_the_pacman_reference_pipeline_shares_fig5s_cells(tmp_path) -> None:
     # cell keys are content keys, so they compare across plans
     in_papers = {pc.cell.key for pc in papers.by_status("todo")}
     added = [pc.cell for pc in alone.by_status("todo") if pc.cell.key not in in_papers]
-    # only LtT (its teacher and 3 students), random and no advice are new; the rest are Fig. 4/5 cells
+    # only LtT (its teacher and 3 students), random and no advice are new; the rest: Fig. 4/5 cells
     assert sorted(c.stage for c in added) == ["advise"] * 9 + ["train-ltt"]

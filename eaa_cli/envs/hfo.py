@@ -179,7 +179,7 @@ import logging
 import struct
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any, Literal
 
@@ -189,6 +189,7 @@ from gymnasium.utils import seeding
 from numpy.typing import NDArray
 from pettingzoo import ParallelEnv
 
+from eaa_cli.envs.hfo_native import SimCore, select_sim_core
 from eaa_cli.envs.hfo_sim import (
     ACTION_NAMES,
     DRIBBLE,
@@ -630,7 +631,8 @@ class HfoEnv(HfoInterface):
         if not isinstance(config, HfoConfig):
             raise ConfigError(f"'config' must be an HfoConfig; got {type(config).__name__}.")
         self._init_interface(config, render_mode)
-        self._sim = HfoSim(
+        self._core = select_sim_core()
+        self._sim: HfoSim = self._core.sim_class(
             episode_limit=config.episode_limit,
             untouched_limit=config.untouched_limit,
             shoot_fallback=config.shoot_fallback,
@@ -646,6 +648,11 @@ class HfoEnv(HfoInterface):
 
     def _use_rng(self, rng: np.random.Generator) -> None:
         self._sim.set_rng(rng)
+
+    @property
+    def sim_core(self) -> SimCore:
+        """Which simulator core runs (compiled or pure Python) and why (``hfo_native``)."""
+        return self._core
 
     @property
     def status(self) -> HfoStatus:
@@ -731,7 +738,10 @@ class HfoEnv(HfoInterface):
     def snapshot(self) -> HfoState:
         """The current simulator state (positions, velocities, bodies, counters) as a frame."""
         assert self._has_reset, "Call reset_arrays/reset before snapshot()."
-        return self._sim.snapshot()
+        state = self._sim.snapshot()
+        if type(state) is not HfoState:  # the compiled core's twin of the dataclass
+            state = HfoState(**{f.name: getattr(state, f.name) for f in fields(HfoState)})
+        return state
 
     def _start_episode(self) -> tuple[NDArray[np.float32], NDArray[np.int8]]:
         self._needs_reset = False

@@ -13,7 +13,7 @@ module's docstring). Spec: `spec/hfo_simulator.md` (cited as §x) and `spec/pacm
 
 Objects: the ball and 4 players, player index 0 = offense unum 7, 1 = offense unum 11, 2 = goalie
 (unum 1), 3 = field defender (unum 2). Coordinates are the offense frame (§1): x toward the
-attacked goal at x = 52.5, origin at the centre spot, angles atan2(dy, dx) in radians.
+attacked goal at x = 52.5, origin at the centre spot, angles math.atan2(dy, dx) in radians.
 """
 
 from __future__ import annotations
@@ -444,6 +444,40 @@ class HfoState:
 # The simulator
 # ----------------------------------------------------------------------------------------------
 
+# what a pickle of HfoSim holds besides the unread random draws: every attribute `__init__`
+# sets except the draw iterators `_u` / `_ublock`
+_PICKLED: tuple[str, ...] = (
+    "episode_limit",
+    "untouched_limit",
+    "shoot_fallback",
+    "dribble_preprocess_wins",
+    "noise",
+    "rng",
+    "bx",
+    "by",
+    "bvx",
+    "bvy",
+    "px",
+    "py",
+    "pvx",
+    "pvy",
+    "body",
+    "stamina",
+    "frozen",
+    "t",
+    "untouched",
+    "take_time",
+    "last_ok",
+    "status",
+    "since_catch",
+    "stale_shot",
+    "_dball",
+    "_kick",
+    "_reach",
+    "_reach_x",
+    "_reach_y",
+)
+
 # command kinds
 _C_NONE, _C_DASH, _C_TURN, _C_KICK, _C_TACKLE, _C_CATCH = range(6)
 _NO_CMD = (_C_NONE, 0.0, 0.0)
@@ -525,21 +559,27 @@ class HfoSim:
         self._ublock = iter(self.rng.random(4096).tolist())
         return self._ublock
 
+    def __reduce__(self) -> tuple[Callable[[dict[str, Any]], HfoSim], tuple[dict[str, Any]]]:
+        # rebuilt through __init__: the compiled class cannot be created without it
+        return _unpickle_sim, (self.__getstate__(),)
+
     def __getstate__(self) -> dict[str, Any]:
-        # pickle / deepcopy: the unread draws of the current block instead of the iterators
+        # pickle / deepcopy: the unread draws of the current block instead of the iterators;
+        # attributes by name, as the compiled class (hfo_native) has no instance __dict__
         rest = list(self._ublock)
         self._start_stream(rest)  # reading them emptied the live block: restart from a copy
-        state = self.__dict__.copy()
-        del state["_u"]
+        state = {name: getattr(self, name) for name in _PICKLED}
         state["_ublock"] = rest
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
         if "_ubuf" in state:  # pickled by the earlier one-draw-at-a-time buffer
             rest = state.pop("_ubuf")[state.pop("_ui") :]
         else:
             rest = state.pop("_ublock")
-        self.__dict__.update(state)
+        for name in _PICKLED:
+            setattr(self, name, state[name])
         self._start_stream(list(rest))
 
     def fresh_server(self) -> None:
@@ -598,8 +638,12 @@ class HfoSim:
             status=self.status,
         )
 
-    def install(self, state: HfoState) -> None:
-        """Copy ``state`` into the simulator (validated by the caller)."""
+    def install(self, state: Any) -> None:
+        """Copy ``state``, an :class:`HfoState`, into the simulator (validated by the caller).
+
+        Typed ``Any``: the compiled core (``hfo_native``) has its own twin of the dataclass and
+        would refuse the env's; only the fields are read.
+        """
         self.bx, self.by = (float(v) for v in state.ball)
         self.bvx, self.bvy = (float(v) for v in state.ball_vel)
         for i in range(4):
@@ -834,7 +878,6 @@ class HfoSim:
         px, py, pvx, pvy, body = self.px, self.py, self.pvx, self.pvy, self.body
         noise = self.noise
         u = self._u
-        sqrt, cos, sin = math.sqrt, math.cos, math.sin
         for i in range(4):
             vx = pvx[i]
             vy = pvy[i]
@@ -842,17 +885,17 @@ class HfoSim:
             if power > 0.0:
                 a = DASH_POWER_RATE * power  # effort 1 (stamina ignored, §2)
                 b = body[i]
-                vx += a * cos(b)
-                vy += a * sin(b)
-                s = sqrt(vx * vx + vy * vy)
+                vx += a * math.cos(b)
+                vy += a * math.sin(b)
+                s = math.sqrt(vx * vx + vy * vy)
                 if s > PLAYER_SPEED_MAX:
                     vx *= PLAYER_SPEED_MAX / s
                     vy *= PLAYER_SPEED_MAX / s
             if noise and (vx or vy):
-                r = u() * PLAYER_RAND * sqrt(vx * vx + vy * vy)
+                r = u() * PLAYER_RAND * math.sqrt(vx * vx + vy * vy)
                 th = (2.0 * u() - 1.0) * _PI
-                vx += r * cos(th)
-                vy += r * sin(th)
+                vx += r * math.cos(th)
+                vy += r * math.sin(th)
             px[i] += vx
             py[i] += vy
             pvx[i] = vx * PLAYER_DECAY
@@ -951,12 +994,11 @@ class HfoSim:
         px, py, pvx, pvy, body = self.px, self.py, self.pvx, self.pvy, self.body
         dball, kick = self._dball, self._kick
         reach, reach_x, reach_y = self._reach, self._reach_x, self._reach_y
-        sqrt, cos, sin = math.sqrt, math.cos, math.sin
         dash_d = _DASH_D
         f_ball = _FB
         f_player = _FP
         c_field = _C_FIELD
-        bspeed = sqrt(bvx * bvx + bvy * bvy)
+        bspeed = math.sqrt(bvx * bvx + bvy * bvy)
         never_dash = dash_d[_HORIZON] + bspeed * f_ball[_HORIZON]
         for i in range(4):
             x = px[i]
@@ -964,13 +1006,13 @@ class HfoSim:
             ddx = bx - x
             ddy = by - y
             d2 = ddx * ddx + ddy * ddy
-            d0 = dball[i] = sqrt(d2)
+            d0 = dball[i] = math.sqrt(d2)
             kick[i] = d2 < _CLIENT_KICKABLE2
             vx = pvx[i]
             vy = pvy[i]
             goalie = i == _GOALIE
             c_max = CATCHABLE_AREA_LENGTH if goalie else c_field
-            speed = sqrt(vx * vx + vy * vy)
+            speed = math.sqrt(vx * vx + vy * vy)
             # unreachable: D(t) + ball travel(t) never covers d0 - control - own drift
             need0 = d0 - c_max - speed * _FP_INF
             if need0 > 0.0 and never_dash < need0:
@@ -1000,9 +1042,9 @@ class HfoSim:
                 b_away = v_away = 0.0
                 skip0 = -_INF
             b = body[i]
-            cb = cos(b)
-            sb = sin(b)
-            cos_max_turn = cos(_PI / (1.0 + INERTIA_MOMENT * speed))
+            cb = math.cos(b)
+            sb = math.sin(b)
+            cos_max_turn = math.cos(_PI / (1.0 + INERTIA_MOMENT * speed))
             c = c_field
             c2 = c * c
             for t in range(lo, _HORIZON + 1):
@@ -1024,13 +1066,13 @@ class HfoSim:
                     c2 = c * c
                 if d2 <= c2:
                     break
-                dist = sqrt(d2)
+                dist = math.sqrt(d2)
                 need = dist - c
                 if dash < need:
                     continue
                 cos_err = (dx * cb + dy * sb) / dist
                 r = c / dist
-                cos_tol = sqrt(1.0 - r * r)  # cos(max(12 deg, asin(c / dist)))
+                cos_tol = math.sqrt(1.0 - r * r)  # math.cos(max(12 deg, asin(c / dist)))
                 if cos_tol > _COS_12:
                     cos_tol = _COS_12
                 if cos_err >= cos_tol:
@@ -1084,9 +1126,8 @@ class HfoSim:
         dist = math.sqrt(dx * dx + dy * dy)
         if dist - stop < dist_thr:
             return None
-        atan2 = math.atan2
-        err = math.remainder(atan2(dy, dx) - self.body[i], _TWO_PI)
-        tol = atan2(dist_thr, dist)
+        err = math.remainder(math.atan2(dy, dx) - self.body[i], _TWO_PI)
+        tol = math.atan2(dist_thr, dist)
         if abs(err) > (tol if tol > _DEG_12 else _DEG_12):
             speed = math.sqrt(pvx**2 + pvy**2)
             return (_C_TURN, err * (1.0 + INERTIA_MOMENT * speed), 0.0)
@@ -1336,10 +1377,10 @@ class HfoSim:
         ``want_any`` else None), each (target x, target y, first speed)."""
         bx, by, bvx, bvy = self.bx, self.by, self.bvx, self.bvy
         post = GOAL_HALF_WIDTH
-        d_l = math.hypot(PITCH_HALF_LENGTH - bx, -post - by)
-        d_r = math.hypot(PITCH_HALF_LENGTH - bx, post - by)
-        y_l = -post + min(1.5, 0.6 + 0.042 * d_l)
-        y_r = post - min(1.5, 0.6 + 0.042 * d_r)
+        dp_l = math.hypot(PITCH_HALF_LENGTH - bx, -post - by)
+        dp_r = math.hypot(PITCH_HALF_LENGTH - bx, post - by)
+        y_l = -post + min(1.5, 0.6 + 0.042 * dp_l)
+        y_r = post - min(1.5, 0.6 + 0.042 * dp_r)
         # 25 target points, first speeds: plain floats, element by element as numpy would
         # (np.linspace = arange * step + start with the last point = stop; np.minimum /
         # np.maximum written as comparisons that keep the same operand)
@@ -1349,17 +1390,16 @@ class HfoSim:
         a_max = self._max_accel(i)
         a_max2 = a_max * a_max
         bv2 = bvx * bvx + bvy * bvy
-        sqrt = math.sqrt
         d_l, ux_l, uy_l, s1_l, v0_l = [], [], [], [], []
         for t_y in ty_l:
             dy = t_y - by
-            dist = sqrt(dx * dx + dy * dy)
+            dist = math.sqrt(dx * dx + dy * dy)
             u_x = dx / dist
             u_y = dy / dist
             p = u_x * bvx + u_y * bvy
             disc = p * p - bv2 + a_max2
             if disc >= 0:
-                s1 = p + sqrt(disc)
+                s1 = p + math.sqrt(disc)
                 s1 = s1 if s1 < BALL_SPEED_MAX else BALL_SPEED_MAX
             else:
                 s1 = 0.0
@@ -1391,7 +1431,7 @@ class HfoSim:
         d = np.array(d_l)[:, None]
         ux = np.array(ux_l)[:, None]
         uy = np.array(uy_l)[:, None]
-        s1 = np.array(s1_l)[:, None]
+        s1a = np.array(s1_l)[:, None]
         speeds = np.array(raw)
         in_range = speeds <= BALL_SPEED_MAX + 1e-9
         speeds = np.minimum(speeds, BALL_SPEED_MAX)
@@ -1401,7 +1441,7 @@ class HfoSim:
         any_safe = bool(safe.any())
         if not (any_safe or want_any):
             return None, None  # nothing to rank
-        score = 1.0 + 50.0 * (speeds <= s1 + 1e-9) + 100.0 * g_never + 100.0 * d_never
+        score = 1.0 + 50.0 * (speeds <= s1a + 1e-9) + 100.0 * g_never + 100.0 * d_never
         g_angle = math.atan2(self.py[_GOALIE] - by, self.px[_GOALIE] - bx)
         delta = np.abs(np.remainder(np.arctan2(uy, ux) - g_angle + _PI, _TWO_PI) - _PI) / _DEG
         sigma = np.where(g_never, 1.0, 10.0)
@@ -1516,7 +1556,6 @@ class HfoSim:
         rel_x = dpx - bx
         rel_y = dpy - by
         zone_ok = not defender_zone or (dpx >= 6.0 and abs(dpy) <= PENALTY_AREA_HALF_WIDTH)
-        sqrt = math.sqrt
         dxp = _DX_PAD_F
         out = []
         for u_x, u_y, speed, dist in courses:
@@ -1539,7 +1578,7 @@ class HfoSim:
                 # goalie catches: steps <= c - 1 + in_pa
                 gdx = bxs - (gx0 + gvx * fp)
                 gdy = bys - (gy0 + gvy * fp)
-                gd = sqrt(gdx * gdx + gdy * gdy)
+                gd = math.sqrt(gdx * gdx + gdy * gdy)
                 ctrl = CATCHABLE_AREA_LENGTH if in_pa else KICKABLE_AREA
                 k = c + _DX_OFF - 1 + in_pa
                 cover = gd - 0.9 * (ctrl + 0.15)
@@ -1552,7 +1591,7 @@ class HfoSim:
                     # defender intercepts: steps <= c - 1 or already within reach
                     ddx = bxs - (dpx + dvx * fp)
                     ddy = bys - (dpy + dvy * fp)
-                    dd = sqrt(ddx * ddx + ddy * ddy)
+                    dd = math.sqrt(ddx * ddx + ddy * ddy)
                     if dd <= KICKABLE_AREA:
                         safe = False
                         break
@@ -1588,23 +1627,22 @@ class HfoSim:
         An opponent whose blocked arc holds the first and the last course with 1e-9 rad to
         spare (no wrap between them) blocks every course in both versions: False at once.
         """
-        sqrt, atan2 = math.sqrt, math.atan2
         px, py = self.px, self.py
         dx = PITCH_HALF_LENGTH - x
         ahead = dx > 0.0  # the courses' angles then rise from the first to the last (< pi)
         first = last = 0.0
         if ahead:
-            first = atan2(_CAN_SHOOT_Y_F[0] - y, dx)
-            last = atan2(_CAN_SHOOT_Y_F[-1] - y, dx)
+            first = math.atan2(_CAN_SHOOT_Y_F[0] - y, dx)
+            last = math.atan2(_CAN_SHOOT_Y_F[-1] - y, dx)
         opps = []
         for k, ctrl in ((_GOALIE, CATCHABLE_AREA_LENGTH), (_DEFENDER, KICKABLE_AREA)):
             ox = px[k] - x
             oy = py[k] - y
-            od = sqrt(ox * ox + oy * oy)
+            od = math.sqrt(ox * ox + oy * oy)
             if od > 20.0:
                 continue  # clears every course
             r = ctrl / (od if od >= 1e-9 else 1e-9)
-            phi = atan2(oy, ox)
+            phi = math.atan2(oy, ox)
             margin = _DEG_20 + math.asin(1.0 if r > 1.0 else r)
             if ahead:
                 lo = (first - phi + _PI) % _TWO_PI - _PI
@@ -1616,7 +1654,7 @@ class HfoSim:
         if not opps:
             return True
         for yc in _CAN_SHOOT_Y_F:
-            shot = atan2(yc - y, dx)
+            shot = math.atan2(yc - y, dx)
             for phi, margin in opps:
                 gap = abs((shot - phi + _PI) % _TWO_PI - _PI)
                 if abs(gap - margin) < 1e-9:
@@ -1643,7 +1681,7 @@ class HfoSim:
             margin = 20.0 * _DEG + np.arcsin(np.minimum(1.0, ctrl / np.maximum(od, 1e-9)))
             gap = np.abs(np.remainder(shot - np.arctan2(oy, ox) + _PI, _TWO_PI) - _PI)
             clear &= (od > 20.0) | (gap >= margin)
-        return clear.any(1)
+        return np.asarray(clear.any(1))
 
     def _dribble(self, i: int) -> tuple[int, float, float]:
         """Short-dribble chain action of length 1 (§4.5) over 16 directions x 3 dash counts.
@@ -1660,10 +1698,9 @@ class HfoSim:
         px, py, pvx, pvy = self.px, self.py, self.pvx, self.pvy
         x, y, vx, vy, body = px[i], py[i], pvx[i], pvy[i], self.body[i]
         bx, by, bvx, bvy = self.bx, self.by, self.bvx, self.bvy
-        sqrt, cos, sin = math.sqrt, math.cos, math.sin
         dash_d = _DASH_D
         # --- turns after the kick cycle (speed decaying), at most 2; backward dirs dropped
-        s = sqrt(vx * vx + vy * vy) * PLAYER_DECAY
+        s = math.sqrt(vx * vx + vy * vy) * PLAYER_DECAY
         t1 = _PI / (1.0 + INERTIA_MOMENT * s) + 1e-9
         t2 = t1 + _PI / (1.0 + INERTIA_MOMENT * s * PLAYER_DECAY)
         a_max = self._max_accel(i)
@@ -1676,10 +1713,10 @@ class HfoSim:
             if (ox - x) ** 2 + (oy - y) ** 2 > 400.0 or ox < bx - 4.0:
                 continue
             ob = self.body[k]
-            opps.append((ox, oy, pvx[k], pvy[k], cos(ob), sin(ob), k == _GOALIE))
+            opps.append((ox, oy, pvx[k], pvy[k], math.cos(ob), math.sin(ob), k == _GOALIE))
         # --- candidates in the order direction k, then dash count 4, 3, 2 (argmax ties pick
         # the first); each test in turn drops a candidate, as the vectorised mask would
-        cands = []  # surviving (tx, ty, wx, wy)
+        cands: list[tuple[float, float, float, float]] = []  # surviving (tx, ty, wx, wy)
         bases = []  # their field values without the shot bonus (`_field_base`, inlined)
         near = []  # indices of those within 17 m of the goal
         # the player's drift point after n cycles, x + vx * fp(n), per number of turns and
@@ -1694,10 +1731,10 @@ class HfoSim:
             if n_t >= 3:
                 continue
             ang = body + _DR_REL16_F[k]
-            ux = cos(ang)
+            ux = math.cos(ang)
             if own_half and not ux >= _COS_100:
                 continue
-            uy = sin(ang)
+            uy = math.sin(ang)
             for n, drift_x, drift_y, fpn, ahead, fac in drift[n_t]:
                 tx = drift_x + ahead * ux
                 ty = drift_y + ahead * uy
@@ -1722,7 +1759,7 @@ class HfoSim:
                         ctrl = CATCHABLE_AREA_LENGTH
                     ddx = tx - ox - ovx * fpn
                     ddy = ty - oy - ovy * fpn
-                    dd = sqrt(ddx * ddx + ddy * ddy)
+                    dd = math.sqrt(ddx * ddx + ddy * ddy)
                     # n_dash + 2 * turn, one element at a time (np.minimum(a, b) picks b only
                     # when b < a); n_dash > limit already decides (n_dash = bisect_left(D, cover))
                     cover = dd - 0.5 * ctrl - 0.2
@@ -1736,14 +1773,14 @@ class HfoSim:
                     r = ctrl / dist
                     if r > 1.0:
                         r = 1.0
-                    cos_tol = sqrt(1.0 - r * r)
+                    cos_tol = math.sqrt(1.0 - r * r)
                     if cos_tol > _COS_12:
                         cos_tol = _COS_12
                     if not n_dash + 2 * (cos_err < cos_tol) > limit:
                         break
                 else:
                     gdx = PITCH_HALF_LENGTH - tx
-                    gd = sqrt(gdx * gdx + ty * ty)
+                    gd = math.sqrt(gdx * gdx + ty * ty)
                     m = 40.0 - gd
                     if gd <= 17.0:
                         near.append(len(cands))
@@ -1757,9 +1794,8 @@ class HfoSim:
             here, here_near = self._field_base(bx, by)
             near.sort(key=lambda c: (-(bases[c] + 1e6), c))
             best = -1
-            can_shoot = self._can_shoot_at
             for c in near:
-                if can_shoot(cands[c][0], cands[c][1]):
+                if self._can_shoot_at(cands[c][0], cands[c][1]):
                     best = c
                     best_value = bases[c] + 1e6
                     break
@@ -1767,7 +1803,7 @@ class HfoSim:
                 best_value = max(bases)  # max() keeps the first of equal values
                 best = bases.index(best_value)
             if here_near and best_value > here and not best_value > here + 1e6:
-                here += 1e6 if can_shoot(bx, by) else 0.0
+                here += 1e6 if self._can_shoot_at(bx, by) else 0.0
             if best_value > here:
                 return self._kick_to(i, cands[best][2], cands[best][3])
         return self._hold(i, (_GOALIE, _DEFENDER))
@@ -1859,10 +1895,9 @@ class HfoSim:
                     and opp_min > self_min - 2
                 ):
                     px, py = self.px, self.py
-                    hypot = math.hypot
-                    gd = hypot(ix - px[g], iy - py[g])
-                    chase = hypot(ix - px[0], iy - py[0]) > gd - 2.0 and (
-                        hypot(ix - px[1], iy - py[1]) > gd - 2.0
+                    gd = math.hypot(ix - px[g], iy - py[g])
+                    chase = math.hypot(ix - px[0], iy - py[0]) > gd - 2.0 and (
+                        math.hypot(ix - px[1], iy - py[1]) > gd - 2.0
                     )
         if chase:
             return self._intercept(g)
@@ -1943,8 +1978,6 @@ class HfoSim:
         """The two learners' 24 high-level features, concatenated (48 floats)."""
         px, py = self.px, self.py
         bx, by = self.bx, self.by
-        sqrt = math.sqrt
-        atan2 = math.atan2
         x0, x1, gx, dfx = px
         y0, y1, gy, dfy = py
         # normalised positions by player index (clipped to [-1, 1] as _clip1 does)
@@ -1980,18 +2013,18 @@ class HfoSim:
             gdy = gy - y
             ddx = dfx - x
             ddy = dfy - y
-            dg = sqrt(gdx**2 + gdy**2)
-            dd = sqrt(ddx**2 + ddy**2)
-            phi = atan2(gdy, gdx)
-            h = atan2(OPEN_HALF_WIDTH, dg)
+            dg = math.sqrt(gdx**2 + gdy**2)
+            dd = math.sqrt(ddx**2 + ddy**2)
+            phi = math.atan2(gdy, gdx)
+            h = math.atan2(OPEN_HALF_WIDTH, dg)
             lo_g, hi_g = phi - h, phi + h
-            phi = atan2(ddy, ddx)
-            h = atan2(OPEN_HALF_WIDTH, dd)
+            phi = math.atan2(ddy, ddx)
+            h = math.atan2(OPEN_HALF_WIDTH, dd)
             lo_d, hi_d = phi - h, phi + h
             dgx = PITCH_HALF_LENGTH - x
             goal_open = _largest_gap2(
-                atan2(-GOAL_HALF_WIDTH - y, dgx),
-                atan2(GOAL_HALF_WIDTH - y, dgx),
+                math.atan2(-GOAL_HALF_WIDTH - y, dgx),
+                math.atan2(GOAL_HALF_WIDTH - y, dgx),
                 lo_g if dg < 1e9 else _INF,
                 hi_g if dg < 1e9 else _INF,
                 lo_d if dd < 1e9 else _INF,
@@ -2003,7 +2036,7 @@ class HfoSim:
         # the teammate distance is the same from both ends ((-a)^2 = a^2)
         tdx = x1 - x0
         tdy = y1 - y0
-        max_d = sqrt(tdx * tdx + tdy * tdy)
+        max_d = math.sqrt(tdx * tdx + tdy * tdy)
         ck = _CLIENT_KICKABLE2
         last_ok = self.last_ok
         stamina = self.stamina
@@ -2015,7 +2048,7 @@ class HfoSim:
         ):
             dg, dd, lo_g, hi_g, lo_d, hi_d, open_i, closest_i = geo[i]
             dgx = PITCH_HALF_LENGTH - x
-            tm_ang = atan2(mate_dy, mate_dx)
+            tm_ang = math.atan2(mate_dy, mate_dx)
             if dg < max_d or dd < max_d:
                 pass_open = _largest_gap2(
                     tm_ang - _PI / 4,
@@ -2030,7 +2063,7 @@ class HfoSim:
             if pass_open > _PI / 2:
                 pass_open = _PI / 2
             first, second = (opp_g, opp_d) if dg <= dd else (opp_d, opp_g)
-            v = sqrt(dgx * dgx + y * y) * _D_SCALE - 1.0
+            v = math.sqrt(dgx * dgx + y * y) * _D_SCALE - 1.0
             geo_j = geo[1 - i]
             out += (
                 nxi,
@@ -2040,7 +2073,7 @@ class HfoSim:
                 nby,
                 1.0 if (bx - x) ** 2 + (by - y) ** 2 < ck else -1.0,
                 -1.0 if v < -1.0 else (1.0 if v > 1.0 else v),
-                atan2(-y, dgx) / _PI,
+                math.atan2(-y, dgx) / _PI,
                 open_i,
                 closest_i,
                 geo_j[6],
@@ -2055,3 +2088,17 @@ class HfoSim:
                 2.0 * stamina[i] / STAMINA_MAX - 1.0,
             )
         return out
+
+
+def _unpickle_sim(state: dict[str, Any]) -> HfoSim:
+    """An :class:`HfoSim` from the ``__getstate__`` dict of another (pickle, deepcopy)."""
+    sim = HfoSim(
+        episode_limit=state["episode_limit"],
+        untouched_limit=state["untouched_limit"],
+        shoot_fallback=state["shoot_fallback"],
+        dribble_preprocess_wins=state["dribble_preprocess_wins"],
+        noise=state["noise"],
+        rng=state["rng"],
+    )
+    sim.__setstate__(state)
+    return sim
