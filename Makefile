@@ -6,6 +6,9 @@ VENV ?= .venv
 TORCH_SPEC ?= torch==2.13.0
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.eaa-installed
+# the mypyc build of the HFO simulator core, redone when its source changes (optional: without a
+# C compiler the pure-Python source runs; see eaa_cli/envs/hfo_native.py)
+NATIVE := $(VENV)/.eaa-native
 DEMO_EPISODES ?= 16000
 DEMO_SEED ?= 2
 DEMO_ADVISE_EPISODES ?= 500
@@ -25,15 +28,19 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q "$(TORCH_SPEC)"
-	$(BIN)/pip install -q -e ".[dev]"
+	$(BIN)/pip install -q -e ".[dev,native]"
 	@touch $(STAMP)
 
-install: $(STAMP)
+$(NATIVE): $(STAMP) eaa_cli/envs/hfo_sim.py
+	$(BIN)/python -m eaa_cli.envs.hfo_native build --optional
+	@touch $(NATIVE)
 
-test: $(STAMP)
+install: $(NATIVE)
+
+test: $(NATIVE)
 	$(BIN)/pytest -q
 
-test-all: $(STAMP)
+test-all: $(NATIVE)
 	$(BIN)/pytest -q -m ""
 
 lint: $(STAMP)
@@ -44,11 +51,12 @@ format: $(STAMP)
 	$(BIN)/ruff format eaa_cli tests benchmarks
 	$(BIN)/ruff check --fix eaa_cli tests benchmarks
 
-bench: $(STAMP)
+bench: $(NATIVE)
 	$(BIN)/python benchmarks/bench_usar.py
 	$(BIN)/python benchmarks/bench_distill.py
+	$(BIN)/python benchmarks/bench_hfo.py
 
-demo: $(STAMP)
+demo: $(NATIVE)
 	$(BIN)/eaa train-teacher --env usar-4room --episodes $(DEMO_EPISODES) --seed $(DEMO_SEED) --name demo-teacher
 	$(BIN)/eaa evaluate demo-teacher --env usar-4room --episodes 300
 	$(BIN)/eaa distill --teacher demo-teacher --seed 0 --name demo-tree
@@ -63,10 +71,10 @@ demo: $(STAMP)
 
 # Every figure: build the missing cells of all pipelines in one sweep (shared cells once), then
 # draw each figure from the store into artifacts/figures/<fig>-<scale>.{png,pdf,csv}.
-reproduce-figures: $(STAMP)
+reproduce-figures: $(NATIVE)
 	$(BIN)/eaa sweep $(FIGURES) --scale $(SCALE) --jobs $(JOBS)
 	for fig in $(FIGURES); do $(BIN)/eaa plot $$fig --scale $(SCALE) --out artifacts/figures || exit 1; done
 
-figure-4 figure-5 figure-6 figure-7: figure-%: $(STAMP)
+figure-4 figure-5 figure-6 figure-7: figure-%: $(NATIVE)
 	$(BIN)/eaa sweep fig$* --scale $(SCALE) --jobs $(JOBS)
 	$(BIN)/eaa plot fig$* --scale $(SCALE) --out artifacts/figures

@@ -1,8 +1,10 @@
 """The compiled HFO simulator core (mypyc build of hfo_sim.py) against the source it came from.
 
-The build (setup.py) is optional, so the comparisons skip when it is not installed; CI sets
-``EAA_REQUIRE_COMPILED=1``, which turns that skip into a failure. The selection rules (missing,
-stale or unknown builds) are tested on stand-in modules and need no build.
+The build (``make install`` / ``python -m eaa_cli.envs.hfo_native build``) is optional, so the
+comparisons skip when it is not installed; CI sets ``EAA_REQUIRE_COMPILED=1``, which turns that
+skip into a failure. The selection rules (missing, stale or unknown builds) and the builder's
+failure paths are tested on stand-ins and need no build; a real build into a scratch directory
+is a slow test.
 """
 
 from __future__ import annotations
@@ -10,7 +12,9 @@ from __future__ import annotations
 import copy
 import os
 import pickle
+import subprocess
 import sys
+import sysconfig
 import types
 import warnings
 
@@ -19,7 +23,7 @@ import pytest
 
 from eaa_cli.envs import hfo_native, hfo_sim
 from eaa_cli.envs.hfo import MOVE, HfoConfig, HfoEnv
-from eaa_cli.envs.hfo_native import NATIVE_MODULE, select_sim_core, source_sha256
+from eaa_cli.envs.hfo_native import NATIVE_MODULE, build_native, select_sim_core, source_sha256
 from eaa_cli.errors import ConfigError, DependencyMissingError
 
 
@@ -179,3 +183,55 @@ def test_unknown_mode_is_a_one_line_config_error(monkeypatch: pytest.MonkeyPatch
     ):
         HfoEnv(HfoConfig())
     assert hfo_native.select_sim_core("python").kind == "python"
+
+
+# ----------------------------------------------------------------------------------------------
+# building
+# ----------------------------------------------------------------------------------------------
+
+
+def test_build_without_mypyc_names_the_extra(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    monkeypatch.setitem(sys.modules, "mypyc", None)
+    with pytest.raises(DependencyMissingError, match=r'pip install "eaa\[native\]"'):
+        build_native(tmp_path)
+    assert list(tmp_path.iterdir()) == []
+    assert hfo_native.main(["build", "--optional"]) == 0  # make install goes on without it
+    assert hfo_native.main(["build"]) == 1
+
+
+def test_a_failed_compile_leaves_nothing_behind(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    pytest.importorskip("mypyc")
+
+    def no_compiler(*args: object, **kwargs: object) -> subprocess.CompletedProcess:
+        return subprocess.CompletedProcess(args, 1, "", "error: command 'gcc' failed: No such file")
+
+    monkeypatch.setattr(hfo_native.subprocess, "run", no_compiler)
+    with pytest.raises(DependencyMissingError, match="gcc' failed.*is a C compiler installed"):
+        build_native(tmp_path)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_the_command_reports_the_core(monkeypatch: pytest.MonkeyPatch, capsys) -> None:
+    monkeypatch.setenv("EAA_HFO_SIM", "python")
+    assert hfo_native.main([]) == 0
+    assert (
+        capsys.readouterr().out
+        == "HFO simulator core: pure Python (hfo_sim.py; EAA_HFO_SIM=python)\n"
+    )
+    assert hfo_native.main(["rebuild"]) == 2
+    monkeypatch.setenv("EAA_HFO_SIM", "fast")
+    assert hfo_native.main([]) == 1
+    assert "EAA_HFO_SIM='fast'" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_a_real_build_is_stamped_with_the_source_hash(tmp_path) -> None:
+    pytest.importorskip("mypyc")
+    built = build_native(tmp_path)
+    suffix = sysconfig.get_config_var("EXT_SUFFIX")
+    assert sorted(p.name for p in built) == sorted(
+        f"_hfo_sim_native{tag}{suffix}" for tag in ("", "__mypyc")
+    )
+    assert sorted(tmp_path.iterdir()) == sorted(built)  # no partial files left
+    runtime = next(p for p in built if "__mypyc" in p.name)
+    assert source_sha256().encode() in runtime.read_bytes()

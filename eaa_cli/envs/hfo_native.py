@@ -1,18 +1,21 @@
-"""Which HFO simulator core runs: the mypyc-compiled build of ``hfo_sim.py`` or its source.
+"""The compiled HFO simulator core: building it with mypyc, and choosing it or the source.
 
-``pip install`` (and so ``make install``) compiles ``eaa_cli/envs/hfo_sim.py`` with mypyc into
-the extension module ``eaa_cli.envs._hfo_sim_native`` when a C compiler is at hand (``setup.py``;
-without one the install goes on and the source runs). The two compute the same trajectories bit
-for bit (``tests/test_hfo_native.py`` replays seeded trials through both); the compiled one runs
-about 1.6-1.8x as many cycles per second (``benchmarks/bench_hfo.py --sim``).
+``make install`` (or ``python -m eaa_cli.envs.hfo_native build`` after ``pip install
+"eaa[native]"``) compiles ``eaa_cli/envs/hfo_sim.py`` with mypyc into the extension module
+``eaa_cli.envs._hfo_sim_native``, next to the source. It needs a C compiler; without one the
+build says so and the source runs. The two compute the same trajectories bit for bit
+(``tests/test_hfo_native.py`` replays seeded trials through both); the compiled one runs about
+1.6-1.9x as many cycles per second (``benchmarks/bench_hfo.py``).
 
 The build records the sha256 of the source it was compiled from. A build that no longer matches
-``hfo_sim.py`` (the source was edited after an editable install) is never used: the source runs,
-with a warning that names the fix. ``EAA_HFO_SIM`` chooses:
+``hfo_sim.py`` (the source was edited since) is never used: the source runs, with a warning that
+names the fix. ``EAA_HFO_SIM`` chooses:
 
 - ``auto`` (default): the compiled core when it is built and current, else the source;
 - ``python``: always the source (debugging, profiling with cProfile);
 - ``compiled``: the compiled core, or a one-line error saying why it cannot be used.
+
+``python -m eaa_cli.envs.hfo_native`` prints which core runs; ``... build`` (re)compiles it.
 """
 
 from __future__ import annotations
@@ -20,6 +23,11 @@ from __future__ import annotations
 import hashlib
 import importlib
 import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,13 +36,13 @@ from typing import Literal
 from eaa_cli.envs import hfo_sim
 from eaa_cli.errors import ConfigError, DependencyMissingError
 
-__all__ = ["NATIVE_MODULE", "SimCore", "source_sha256", "select_sim_core"]
+__all__ = ["NATIVE_MODULE", "SimCore", "source_sha256", "select_sim_core", "build_native"]
 
 NATIVE_MODULE = "eaa_cli.envs._hfo_sim_native"
 """Import name of the compiled build (``setup.py`` writes it; absent on a pure install)."""
 
 _MODES = ("auto", "python", "compiled")
-_REBUILD = "rebuild it with `make install` (or `pip install -e .`)"
+_REBUILD = "rebuild it with `make install` (or `python -m eaa_cli.envs.hfo_native build`)"
 
 
 @dataclass(frozen=True)
@@ -99,3 +107,107 @@ def select_sim_core(mode: str | None = None) -> SimCore:
             "python", hfo_sim.HfoSim, "pure Python (hfo_sim.py; the compiled build is stale)"
         )
     return SimCore("compiled", native.HfoSim, "compiled (mypyc build of hfo_sim.py)")
+
+
+# ----------------------------------------------------------------------------------------------
+# building
+# ----------------------------------------------------------------------------------------------
+
+# Run by a child Python in a scratch directory holding eaa_cli/envs/_hfo_sim_native.py: mypyc
+# type-checks and translates it to C, setuptools compiles that in place. Contraction of a * b + c
+# into one fused instruction is switched off so that compiled arithmetic rounds as CPython's does.
+_SETUP_SCRIPT = """
+import sys
+from mypyc.build import mypycify
+from setuptools import setup
+
+extensions = mypycify(["--ignore-missing-imports", "eaa_cli/envs/{name}.py"], opt_level="3")
+for ext in extensions:
+    if sys.platform != "win32":
+        ext.extra_compile_args = [*ext.extra_compile_args, "-ffp-contract=off"]
+setup(name="eaa-hfo-native", ext_modules=extensions, script_args=["build_ext", "--inplace"])
+"""
+
+
+def build_native(target: Path | None = None, *, verbose: bool = False) -> list[Path]:
+    """Compile ``hfo_sim.py`` into ``_hfo_sim_native`` in ``target`` (default: next to it).
+
+    The source is copied, stamped with its sha256 (``SOURCE_SHA256``) and compiled in a scratch
+    directory; only a complete build is moved into ``target`` (existing files are replaced
+    atomically). Returns the installed files.
+
+    Raises
+    ------
+    DependencyMissingError : mypyc is not installed, or the C compilation failed
+    """
+    try:
+        import mypyc  # noqa: F401
+    except ImportError:
+        raise DependencyMissingError(
+            'mypyc is not installed; pip install "eaa[native]" (or run `make install`).'
+        ) from None
+    source = Path(hfo_sim.__file__)
+    target = source.parent if target is None else Path(target)
+    name = NATIVE_MODULE.rsplit(".", 1)[1]
+    text = source.read_bytes()
+    stamp = f'\nSOURCE_SHA256 = "{hashlib.sha256(text).hexdigest()}"\n'.encode()
+    with tempfile.TemporaryDirectory(prefix="eaa-hfo-native-") as tmp:
+        package = Path(tmp, "eaa_cli", "envs")
+        package.mkdir(parents=True)
+        Path(tmp, "eaa_cli", "__init__.py").write_text("")
+        (package / "__init__.py").write_text("")
+        (package / f"{name}.py").write_bytes(text + stamp)
+        Path(tmp, "setup_native.py").write_text(_SETUP_SCRIPT.format(name=name))
+        done = subprocess.run(
+            [sys.executable, "setup_native.py"],
+            cwd=tmp,
+            capture_output=not verbose,
+            text=True,
+            check=False,
+        )
+        built = sorted(package.glob(f"{name}*{_ext_suffix()}"))
+        if done.returncode != 0 or not built:
+            tail = (done.stderr or done.stdout or "").strip().splitlines()[-1:]
+            raise DependencyMissingError(
+                f"compiling {source.name} with mypyc failed ({tail[0] if tail else 'no output'}); "
+                "is a C compiler installed? The pure-Python source keeps running."
+            )
+        installed = []
+        # the shared runtime (name__mypyc) before the module that loads it
+        for path in sorted(built, key=lambda p: "__mypyc" not in p.name):
+            dest = target / path.name
+            partial = target / f".{path.name}.partial"
+            shutil.copyfile(path, partial)
+            os.replace(partial, dest)
+            installed.append(dest)
+    return installed
+
+
+def _ext_suffix() -> str:
+    return str(sysconfig.get_config_var("EXT_SUFFIX") or ".so")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m eaa_cli.envs.hfo_native [build [--verbose] [--optional]]``."""
+    args = sys.argv[1:] if argv is None else argv
+    if args[:1] == ["build"]:
+        try:
+            for path in build_native(verbose="--verbose" in args):
+                print(f"built {path}")
+        except DependencyMissingError as exc:
+            print(f"{'note' if '--optional' in args else 'error'}: {exc}", file=sys.stderr)
+            return 0 if "--optional" in args else 1
+    elif args:
+        print("usage: python -m eaa_cli.envs.hfo_native [build [--verbose] [--optional]]")
+        return 2
+    try:
+        core = select_sim_core()
+    except (ConfigError, DependencyMissingError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print(f"HFO simulator core: {core.reason}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
