@@ -24,7 +24,7 @@ from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
 from itertools import chain
-from typing import Any, Literal
+from typing import Any, Final, Literal
 
 import numpy as np
 
@@ -50,13 +50,17 @@ __all__ = [
 # Rules as data: actions, statuses, players
 # ----------------------------------------------------------------------------------------------
 
-SHOOT, DRIBBLE, PASS, MOVE, NOOP = 0, 1, 2, 3, 4
+SHOOT: Final = 0
+DRIBBLE: Final = 1
+PASS: Final = 2
+MOVE: Final = 3
+NOOP: Final = 4
 """Action ids: 0-2 are the SARSA learner's choices in S§2.5's order (SHOOT, DRIBBLE, PASS to the
 teammate, whose unum is raw feature 15); 3 MOVE is what the driver sends when not kickable; 4 NOOP
 is what HFO's `step()` sends after a terminal cycle."""
-N_ACTIONS = 5
-ACTION_NAMES: tuple[str, ...] = ("SHOOT", "DRIBBLE", "PASS", "MOVE", "NOOP")
-HFO_ACTION_IDS: tuple[int, ...] = (9, 11, 10, 8, 13)
+N_ACTIONS: Final = 5
+ACTION_NAMES: Final[tuple[str, ...]] = ("SHOOT", "DRIBBLE", "PASS", "MOVE", "NOOP")
+HFO_ACTION_IDS: Final[tuple[int, ...]] = (9, 11, 10, 8, 13)
 """HFO's `hfo_py` action constant for each of our ids (§4: MOVE 8, SHOOT 9, PASS 10, DRIBBLE 11,
 NOOP 13); PASS takes the teammate unum as its one float parameter."""
 
@@ -72,91 +76,95 @@ class HfoStatus(IntEnum):
     SERVER_DOWN = 5
 
 
-_IN_GAME = int(HfoStatus.IN_GAME)
-_GOAL = int(HfoStatus.GOAL)
-_CAPTURED = int(HfoStatus.CAPTURED_BY_DEFENSE)
-_OUT_OF_BOUNDS = int(HfoStatus.OUT_OF_BOUNDS)
-_OUT_OF_TIME = int(HfoStatus.OUT_OF_TIME)
+_IN_GAME: Final = int(HfoStatus.IN_GAME)
+_GOAL: Final = int(HfoStatus.GOAL)
+_CAPTURED: Final = int(HfoStatus.CAPTURED_BY_DEFENSE)
+_OUT_OF_BOUNDS: Final = int(HfoStatus.OUT_OF_BOUNDS)
+_OUT_OF_TIME: Final = int(HfoStatus.OUT_OF_TIME)
 
-UNUMS: tuple[int, int, int, int] = (7, 11, 1, 2)
+UNUMS: Final[tuple[int, int, int, int]] = (7, 11, 1, 2)
 """Uniform numbers by player index: offense 7, offense 11, goalie 1, field defender 2 (S§2.2)."""
-_GOALIE, _DEFENDER = 2, 3
+_GOALIE: Final = 2
+_DEFENDER: Final = 3
 _UNUMS_F = tuple(float(u) for u in UNUMS)
 
 # ----------------------------------------------------------------------------------------------
 # rcssserver default constants (§2 table; [SP] serverparam.cpp)
 # ----------------------------------------------------------------------------------------------
 
-PITCH_HALF_LENGTH = 52.5
-PITCH_HALF_WIDTH = 34.0
-GOAL_HALF_WIDTH = 7.01  # goal_width 14.02 / 2
-GOAL_POST_RADIUS = 0.06
-PENALTY_AREA_X = 36.0  # 52.5 - penalty_area_length 16.5
-PENALTY_AREA_HALF_WIDTH = 20.16  # penalty_area_width 40.32 / 2
+PITCH_HALF_LENGTH: Final = 52.5
+PITCH_HALF_WIDTH: Final = 34.0
+GOAL_HALF_WIDTH: Final = 7.01  # goal_width 14.02 / 2
+GOAL_POST_RADIUS: Final = 0.06
+PENALTY_AREA_X: Final = 36.0  # 52.5 - penalty_area_length 16.5
+PENALTY_AREA_HALF_WIDTH: Final = 20.16  # penalty_area_width 40.32 / 2
 
-BALL_SIZE = 0.085
-BALL_DECAY = 0.94
-BALL_RAND = 0.05
-BALL_SPEED_MAX = 3.0
-BALL_ACCEL_MAX = 2.7
-PLAYER_SIZE = 0.3
-PLAYER_DECAY = 0.4
-PLAYER_RAND = 0.1
-PLAYER_SPEED_MAX = 1.05
-PLAYER_ACCEL_MAX = 1.0
-INERTIA_MOMENT = 5.0
-DASH_POWER_RATE = 0.006
-MAX_POWER = 100.0
-KICK_POWER_RATE = 0.027
-KICKABLE_MARGIN = 0.7
-KICK_RAND = 0.1
-KICKABLE_AREA = PLAYER_SIZE + KICKABLE_MARGIN + BALL_SIZE  # 1.085: kicks and the referee
-CLIENT_KICKABLE = KICKABLE_AREA - 0.055  # 1.030: librcsc's isKickable under fullstate (§3, [SO])
-CATCHABLE_AREA_LENGTH = 1.2
-CATCH_BAN_CYCLES = 5
-TACKLE_DIST = 2.0
-TACKLE_WIDTH = 1.25
-TACKLE_EXPONENT = 6.0
-FOUL_EXPONENT = 10.0
-TACKLE_POWER_RATE = 0.027
-TACKLE_CYCLES = 10
-TACKLE_RAND_FACTOR = 2.0
-STAMINA_MAX = 8000.0
-STAMINA_INC_MAX = 45.0
-COLLISION_BALL = PLAYER_SIZE + BALL_SIZE  # 0.385
-_COLLISION_BALL2 = COLLISION_BALL * COLLISION_BALL
-_KICKABLE_AREA2 = KICKABLE_AREA * KICKABLE_AREA
-_CLIENT_KICKABLE2 = CLIENT_KICKABLE * CLIENT_KICKABLE
+BALL_SIZE: Final = 0.085
+BALL_DECAY: Final = 0.94
+BALL_RAND: Final = 0.05
+BALL_SPEED_MAX: Final = 3.0
+BALL_ACCEL_MAX: Final = 2.7
+PLAYER_SIZE: Final = 0.3
+PLAYER_DECAY: Final = 0.4
+PLAYER_RAND: Final = 0.1
+PLAYER_SPEED_MAX: Final = 1.05
+PLAYER_ACCEL_MAX: Final = 1.0
+INERTIA_MOMENT: Final = 5.0
+DASH_POWER_RATE: Final = 0.006
+MAX_POWER: Final = 100.0
+KICK_POWER_RATE: Final = 0.027
+KICKABLE_MARGIN: Final = 0.7
+KICK_RAND: Final = 0.1
+KICKABLE_AREA: Final = PLAYER_SIZE + KICKABLE_MARGIN + BALL_SIZE  # 1.085: kicks and the referee
+# 1.030: librcsc's isKickable under fullstate (§3, [SO])
+CLIENT_KICKABLE: Final = KICKABLE_AREA - 0.055
+CATCHABLE_AREA_LENGTH: Final = 1.2
+CATCH_BAN_CYCLES: Final = 5
+TACKLE_DIST: Final = 2.0
+TACKLE_WIDTH: Final = 1.25
+TACKLE_EXPONENT: Final = 6.0
+FOUL_EXPONENT: Final = 10.0
+TACKLE_POWER_RATE: Final = 0.027
+TACKLE_CYCLES: Final = 10
+TACKLE_RAND_FACTOR: Final = 2.0
+STAMINA_MAX: Final = 8000.0
+STAMINA_INC_MAX: Final = 45.0
+COLLISION_BALL: Final = PLAYER_SIZE + BALL_SIZE  # 0.385
+_COLLISION_BALL2: Final = COLLISION_BALL * COLLISION_BALL
+_KICKABLE_AREA2: Final = KICKABLE_AREA * KICKABLE_AREA
+_CLIENT_KICKABLE2: Final = CLIENT_KICKABLE * CLIENT_KICKABLE
 
-GOAL_TEST_X = PITCH_HALF_LENGTH + BALL_SIZE  # 52.585 [REF crossGoalLine]
-GOAL_TEST_HALF_WIDTH = GOAL_HALF_WIDTH + GOAL_POST_RADIUS  # 7.07
+GOAL_TEST_X: Final = PITCH_HALF_LENGTH + BALL_SIZE  # 52.585 [REF crossGoalLine]
+GOAL_TEST_HALF_WIDTH: Final = GOAL_HALF_WIDTH + GOAL_POST_RADIUS  # 7.07
 
 # feature normalisation (§1, [FE normalize])
-X_MIN, X_MAX = -0.1 * PITCH_HALF_LENGTH, 1.1 * PITCH_HALF_LENGTH  # [-5.25, 57.75]
-Y_MAX = 1.1 * PITCH_HALF_WIDTH  # 37.4
-MAX_R = math.sqrt(PITCH_HALF_LENGTH**2 + (2 * PITCH_HALF_WIDTH) ** 2)  # 85.9069
-OPEN_HALF_WIDTH = 0.5 * KICKABLE_AREA  # 0.5425, blocker half-width [FE calcLargestOpenAngle]
-_X_SCALE = 2.0 / (X_MAX - X_MIN)
-_D_SCALE = 2.0 / MAX_R
+X_MIN: Final = -0.1 * PITCH_HALF_LENGTH
+X_MAX: Final = 1.1 * PITCH_HALF_LENGTH  # [-5.25, 57.75]
+Y_MAX: Final = 1.1 * PITCH_HALF_WIDTH  # 37.4
+MAX_R: Final = math.sqrt(PITCH_HALF_LENGTH**2 + (2 * PITCH_HALF_WIDTH) ** 2)  # 85.9069
+OPEN_HALF_WIDTH: Final = 0.5 * KICKABLE_AREA  # 0.5425, blocker half-width [FE calcLargestOpenAngle]
+_X_SCALE: Final = 2.0 / (X_MAX - X_MIN)
+_D_SCALE: Final = 2.0 / MAX_R
 
-_PI = math.pi
-_INF = math.inf
-_TWO_PI = 2.0 * math.pi
-_DEG = math.pi / 180.0
-_DEG_12 = 12.0 * _DEG
-_DEG_50 = 50.0 * _DEG
-_DEG_20 = 20.0 * _DEG
-_COS_12 = math.cos(12.0 * math.pi / 180.0)
-_NEVER = 1000  # reach cycle for "cannot reach within the horizon"
-_HORIZON = 50  # reach-cycle search horizon (§4.1)
-_C_FIELD = KICKABLE_AREA - 0.15  # control radius of a field player in the reach-cycle estimate
+_PI: Final = math.pi
+_INF: Final = math.inf
+_TWO_PI: Final = 2.0 * math.pi
+_DEG: Final = math.pi / 180.0
+_DEG_12: Final = 12.0 * _DEG
+_DEG_50: Final = 50.0 * _DEG
+_DEG_20: Final = 20.0 * _DEG
+_COS_12: Final = math.cos(12.0 * math.pi / 180.0)
+_NEVER: Final = 1000  # reach cycle for "cannot reach within the horizon"
+_HORIZON: Final = 50  # reach-cycle search horizon (§4.1)
+# control radius of a field player in the reach-cycle estimate
+_C_FIELD: Final = KICKABLE_AREA - 0.15
 
 # ----------------------------------------------------------------------------------------------
 # Feature names (S§2.4 table, T = 1, O = 2)
 # ----------------------------------------------------------------------------------------------
 
-N_FEATURES = 24
-FEATURE_NAMES: tuple[str, ...] = (
+N_FEATURES: Final = 24
+FEATURE_NAMES: Final[tuple[str, ...]] = (
     "self x",
     "self y",
     "self body angle",
@@ -200,22 +208,24 @@ def dash_distances(n: int = 61) -> tuple[float, ...]:
     return tuple(out)
 
 
-_DASH_D: tuple[float, ...] = dash_distances(61)
+_DASH_D: Final[tuple[float, ...]] = dash_distances(61)
 _DASH_D_NP = np.array(_DASH_D)
 # D padded with -inf / +inf: bisect_left(D, x) <= k  <=>  x <= _DX_PAD[k + _DX_OFF], any int k
-_DX_OFF = 4
+_DX_OFF: Final = 4
 _DX_PAD = np.concatenate([np.full(_DX_OFF, -np.inf), _DASH_D_NP, np.full(_DX_OFF, np.inf)])
-_DX_PAD_F: tuple[float, ...] = tuple(_DX_PAD.tolist())
+_DX_PAD_F: Final[tuple[float, ...]] = tuple(_DX_PAD.tolist())
 # ball travel after t cycles per unit first speed, and player drift per unit velocity
-_FB: tuple[float, ...] = tuple((1.0 - BALL_DECAY**t) / (1.0 - BALL_DECAY) for t in range(61))
-_FP: tuple[float, ...] = tuple((1.0 - PLAYER_DECAY**t) / (1.0 - PLAYER_DECAY) for t in range(61))
+_FB: Final[tuple[float, ...]] = tuple((1.0 - BALL_DECAY**t) / (1.0 - BALL_DECAY) for t in range(61))
+_FP: Final[tuple[float, ...]] = tuple(
+    (1.0 - PLAYER_DECAY**t) / (1.0 - PLAYER_DECAY) for t in range(61)
+)
 _FB_NP = np.array(_FB)
 _FP_NP = np.array(_FP)
-_FP_INF = 1.0 / (1.0 - PLAYER_DECAY)
+_FP_INF: Final = 1.0 / (1.0 - PLAYER_DECAY)
 # reach-cycle start bounds: running maxima of D(t) - q * ball travel(t), t = 0..50, for ball
 # speeds away from the player q = -3.2, -3.15, ..., 3.2 (non-decreasing, so bisectable)
-_LO_STEPS_PER_MPS = 20.0
-_LO_Q: tuple[float, ...] = tuple((k - 64) / _LO_STEPS_PER_MPS for k in range(129))
+_LO_STEPS_PER_MPS: Final = 20.0
+_LO_Q: Final[tuple[float, ...]] = tuple((k - 64) / _LO_STEPS_PER_MPS for k in range(129))
 
 
 def _running_max(values: Sequence[float]) -> tuple[float, ...]:
@@ -227,13 +237,13 @@ def _running_max(values: Sequence[float]) -> tuple[float, ...]:
     return tuple(out)
 
 
-_LO_TABLES: tuple[tuple[float, ...], ...] = tuple(
+_LO_TABLES: Final[tuple[tuple[float, ...], ...]] = tuple(
     _running_max([_DASH_D[t] - q * _FB[t] for t in range(_HORIZON + 1)]) for q in _LO_Q
 )
-_LOG_DECAY = math.log(BALL_DECAY)
+_LOG_DECAY: Final = math.log(BALL_DECAY)
 
 # reset distribution (S§2.3, [REF resetField])
-_OFFSETS: tuple[tuple[float, float], ...] = (
+_OFFSETS: Final[tuple[tuple[float, float], ...]] = (
     (-1, -1),
     (-1, 1),
     (1, 1),
@@ -258,32 +268,32 @@ _DR_REL16 = np.arange(16) * (math.pi / 8.0)
 _DR_REL = np.repeat(_DR_REL16, 3)
 _DR_ABS_REL = np.abs(np.remainder(_DR_REL + math.pi, 2.0 * math.pi) - math.pi)
 _DR_ND = np.tile(np.array([4, 3, 2]), 16)
-_TRAP_AHEAD = PLAYER_SIZE + 0.2 * KICKABLE_MARGIN + BALL_SIZE  # 0.525
+_TRAP_AHEAD: Final = PLAYER_SIZE + 0.2 * KICKABLE_MARGIN + BALL_SIZE  # 0.525
 _DR_AHEAD = _DASH_D_NP[_DR_ND] + _TRAP_AHEAD
 _BALL_DECAY_POW = BALL_DECAY ** np.arange(61)
-_COS_100 = math.cos(100.0 * math.pi / 180.0)
+_COS_100: Final = math.cos(100.0 * math.pi / 180.0)
 # the same tables as plain floats for the per-candidate loop (values taken from the arrays)
-_DR_REL16_F: tuple[float, ...] = tuple(_DR_REL16.tolist())
-_DR_ABS_REL16: tuple[float, ...] = tuple(_DR_ABS_REL[::3].tolist())
-_DR_ND3: tuple[int, ...] = tuple(_DR_ND[:3].tolist())
-_DR_AHEAD3: tuple[float, ...] = tuple(_DR_AHEAD[:3].tolist())
-_DR_FAC: tuple[float, ...] = (math.inf,) + tuple(
+_DR_REL16_F: Final[tuple[float, ...]] = tuple(_DR_REL16.tolist())
+_DR_ABS_REL16: Final[tuple[float, ...]] = tuple(_DR_ABS_REL[::3].tolist())
+_DR_ND3: Final[tuple[int, ...]] = tuple(_DR_ND[:3].tolist())
+_DR_AHEAD3: Final[tuple[float, ...]] = tuple(_DR_AHEAD[:3].tolist())
+_DR_FAC: Final[tuple[float, ...]] = (math.inf,) + tuple(
     ((1.0 - BALL_DECAY) / (1.0 - _BALL_DECAY_POW[1:])).tolist()
 )  # (1 - decay) / (1 - decay^n): first speed per metre for a ball arriving after n cycles
-_DR_CLEAR2 = 0.485 * 0.485
+_DR_CLEAR2: Final = 0.485 * 0.485
 # per number of turns n_t (0-2): (n, drift factor _FP[n], trap distance, _DR_FAC[n]) for the
 # dash counts 4, 3, 2, where n = 1 + n_t + dashes is the number of cycles until the trap
-_DR_STEPS: tuple[tuple[tuple[int, float, float, float], ...], ...] = tuple(
+_DR_STEPS: Final[tuple[tuple[tuple[int, float, float, float], ...], ...]] = tuple(
     tuple((n, _FP[n], ahead, _DR_FAC[n]) for n, ahead in zip(ns, _DR_AHEAD3, strict=True))
     for ns in ([1 + n_t + nd for nd in _DR_ND3] for n_t in range(3))
 )
-_BALL_SPEED_MAX2 = BALL_SPEED_MAX * BALL_SPEED_MAX
+_BALL_SPEED_MAX2: Final = BALL_SPEED_MAX * BALL_SPEED_MAX
 _CAN_SHOOT_Y = np.linspace(-GOAL_HALF_WIDTH + 0.5, GOAL_HALF_WIDTH - 0.5, 14)
-_CAN_SHOOT_Y_F: tuple[float, ...] = tuple(_CAN_SHOOT_Y.tolist())
+_CAN_SHOOT_Y_F: Final[tuple[float, ...]] = tuple(_CAN_SHOOT_Y.tolist())
 _SHOOT_SPEED_STEPS = 0.3 * np.arange(6)
-_SHOOT_SPEED_STEPS_F: tuple[float, ...] = tuple(_SHOOT_SPEED_STEPS.tolist())
-_K24: tuple[float, ...] = tuple(float(k) for k in range(24))
-_PREP_SPEED = 2.5  # best first speed reachable after a preparatory kick (§4.6) [INF]
+_SHOOT_SPEED_STEPS_F: Final[tuple[float, ...]] = tuple(_SHOOT_SPEED_STEPS.tolist())
+_K24: Final[tuple[float, ...]] = tuple(float(k) for k in range(24))
+_PREP_SPEED: Final = 2.5  # best first speed reachable after a preparatory kick (§4.6) [INF]
 
 
 def _norm_angle(a: float) -> float:
@@ -446,7 +456,7 @@ class HfoState:
 
 # what a pickle of HfoSim holds besides the unread random draws: every attribute `__init__`
 # sets except the draw iterators `_u` / `_ublock`
-_PICKLED: tuple[str, ...] = (
+_PICKLED: Final[tuple[str, ...]] = (
     "episode_limit",
     "untouched_limit",
     "shoot_fallback",
