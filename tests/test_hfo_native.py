@@ -10,8 +10,10 @@ is a slow test.
 from __future__ import annotations
 
 import copy
+import hashlib
 import os
 import pickle
+import platform
 import subprocess
 import sys
 import sysconfig
@@ -235,3 +237,25 @@ def test_a_real_build_is_stamped_with_the_source_hash(tmp_path) -> None:
     assert sorted(tmp_path.iterdir()) == sorted(built)  # no partial files left
     runtime = next(p for p in built if "__mypyc" in p.name)
     assert source_sha256().encode() in runtime.read_bytes()
+
+
+# Trajectories of the source as of its last behavioural change (stop 17's module, before the
+# compiled core existed), on x86-64 Linux: 4 policies x 2 configurations x 2,000 cycles. A change
+# of this hash is a change of the simulated game; stored HFO artefacts would no longer be found.
+GOLDEN_TRAJECTORIES = "2d6eaae1bba945285bc894a00e786014aa55f385b631ccc1afaa36e350079998"
+
+
+@pytest.mark.skipif(
+    not (sys.platform == "linux" and platform.machine() == "x86_64"),
+    reason="the golden hash was taken with glibc's libm on x86-64",
+)
+@pytest.mark.parametrize("mode", ["python", "compiled"])
+def test_trajectories_match_the_golden_hash(mode: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    if mode == "compiled":
+        _native_or_skip()
+    digest = hashlib.sha256()
+    for config in ({}, {"noise": False, "shoot_fallback": "best_ignoring_interception"}):
+        for policy in ("random", "shoot", "dribble", "pass"):
+            for record in _trace(_env(mode, monkeypatch, **config), 11, 2000, policy):
+                digest.update(repr(record).encode())
+    assert digest.hexdigest() == GOLDEN_TRAJECTORIES

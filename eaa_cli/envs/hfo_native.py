@@ -5,7 +5,7 @@
 ``eaa_cli.envs._hfo_sim_native``, next to the source. It needs a C compiler; without one the
 build says so and the source runs. The two compute the same trajectories bit for bit
 (``tests/test_hfo_native.py`` replays seeded trials through both); the compiled one runs about
-1.6-1.9x as many cycles per second (``benchmarks/bench_hfo.py``).
+1.8-2.7x as many cycles per second (``benchmarks/bench_hfo.py``).
 
 The build records the sha256 of the source it was compiled from. A build that no longer matches
 ``hfo_sim.py`` (the source was edited since) is never used: the source runs, with a warning that

@@ -11,6 +11,13 @@ vectorised version. It reads nothing and writes nothing;
 module's docstring). Spec: `spec/hfo_simulator.md` (cited as §x) and `spec/pacman_hfo_original.md`
 §2 (cited as S§x).
 
+The same file is also compiled with mypyc (``eaa_cli.envs.hfo_native``; ``make install``), which
+runs it 2-2.7x as fast with bit-identical results. Edits must keep it valid for mypyc: it must
+type-check (``mypy eaa_cli/envs/hfo_sim.py``), module constants are ``Final`` (inlined), ``math``
+functions are called as ``math.f(...)`` (not through local aliases, which defeat mypyc's direct
+calls), every ``HfoSim`` attribute is set in ``__init__`` and listed in ``_PICKLED`` (the compiled
+class has no instance ``__dict__``), and nothing outside may add attributes or patch methods.
+
 Objects: the ball and 4 players, player index 0 = offense unum 7, 1 = offense unum 11, 2 = goalie
 (unum 1), 3 = field defender (unum 2). Coordinates are the offense frame (§1): x toward the
 attacked goal at x = 52.5, origin at the centre spot, angles math.atan2(dy, dx) in radians.
