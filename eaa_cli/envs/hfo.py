@@ -159,6 +159,10 @@ module docstring is the manual.
 `HfoState`; `set_state(state)` installs one (tests, demos); `render_png(env_or_frames, path)` and
 `render_gif(frames, path)` draw the half field with matplotlib.
 
+The simulator core is `hfo_sim.HfoSim`, or its mypyc-compiled build when `make install` made one
+and it matches the source (`eaa_cli.envs.hfo_native`; `EAA_HFO_SIM=auto|python|compiled`); both
+play the same game bit for bit. `env.sim_core` says which one runs.
+
 ## Differences from the original code
 
 - A simulator instead of rcssserver + agent2d (above); §8.1 of the spec lists what changes.
