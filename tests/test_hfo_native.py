@@ -221,6 +221,9 @@ def test_the_command_reports_the_core(monkeypatch: pytest.MonkeyPatch, capsys) -
         == "HFO simulator core: pure Python (hfo_sim.py; EAA_HFO_SIM=python)\n"
     )
     assert hfo_native.main(["rebuild"]) == 2
+    assert "unknown command 'rebuild'" in capsys.readouterr().err
+    assert hfo_native.main(["build", "--fast"]) == 2  # refused before any compiling
+    assert "unknown option(s) --fast" in capsys.readouterr().err
     monkeypatch.setenv("EAA_HFO_SIM", "fast")
     assert hfo_native.main([]) == 1
     assert "EAA_HFO_SIM='fast'" in capsys.readouterr().err

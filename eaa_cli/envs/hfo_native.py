@@ -20,6 +20,7 @@ names the fix. ``EAA_HFO_SIM`` chooses:
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
 import os
@@ -53,7 +54,7 @@ class SimCore:
     ----------
     kind : "compiled" (the mypyc build) or "python" (``hfo_sim.py`` itself)
     sim_class : the ``HfoSim`` class to instantiate
-    reason : one line for people (shown by ``eaa envs info hfo-2v2`` and the benchmark)
+    reason : one line for people (shown by ``eaa envs list`` and the benchmark)
     """
 
     kind: Literal["compiled", "python"]
@@ -61,8 +62,12 @@ class SimCore:
     reason: str
 
 
+@functools.cache
 def source_sha256() -> str:
-    """sha256 of ``hfo_sim.py`` as it is on disk (what a current build must record)."""
+    """sha256 of ``hfo_sim.py`` as first read by this process (what a current build records).
+
+    Read once: every env built afterwards compares against the same source, the one imported.
+    """
     return hashlib.sha256(Path(hfo_sim.__file__).read_bytes()).hexdigest()
 
 
@@ -165,7 +170,8 @@ def build_native(target: Path | None = None, *, verbose: bool = False) -> list[P
             text=True,
             check=False,
         )
-        built = sorted(package.glob(f"{name}*{_ext_suffix()}"))
+        suffix = sysconfig.get_config_var("EXT_SUFFIX") or ".so"
+        built = sorted(package.glob(f"{name}*{suffix}"))
         if done.returncode != 0 or not built:
             tail = (done.stderr or done.stdout or "").strip().splitlines()[-1:]
             raise DependencyMissingError(
@@ -183,13 +189,14 @@ def build_native(target: Path | None = None, *, verbose: bool = False) -> list[P
     return installed
 
 
-def _ext_suffix() -> str:
-    return str(sysconfig.get_config_var("EXT_SUFFIX") or ".so")
-
-
 def main(argv: list[str] | None = None) -> int:
     """``python -m eaa_cli.envs.hfo_native [build [--verbose] [--optional]]``."""
     args = sys.argv[1:] if argv is None else argv
+    usage = "usage: python -m eaa_cli.envs.hfo_native [build [--verbose] [--optional]]"
+    unknown = sorted(set(args[1:]) - {"--verbose", "--optional"})
+    if args[:1] == ["build"] and unknown:
+        print(f"error: unknown option(s) {' '.join(unknown)}; {usage}", file=sys.stderr)
+        return 2
     if args[:1] == ["build"]:
         try:
             for path in build_native(verbose="--verbose" in args):
@@ -198,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{'note' if '--optional' in args else 'error'}: {exc}", file=sys.stderr)
             return 0 if "--optional" in args else 1
     elif args:
-        print("usage: python -m eaa_cli.envs.hfo_native [build [--verbose] [--optional]]")
+        print(f"error: unknown command {args[0]!r}; {usage}", file=sys.stderr)
         return 2
     try:
         core = select_sim_core()

@@ -20,7 +20,7 @@ class has no instance ``__dict__``), and nothing outside may add attributes or p
 
 Objects: the ball and 4 players, player index 0 = offense unum 7, 1 = offense unum 11, 2 = goalie
 (unum 1), 3 = field defender (unum 2). Coordinates are the offense frame (§1): x toward the
-attacked goal at x = 52.5, origin at the centre spot, angles math.atan2(dy, dx) in radians.
+attacked goal at x = 52.5, origin at the centre spot, angles atan2(dy, dx) in radians.
 """
 
 from __future__ import annotations
@@ -1089,7 +1089,7 @@ class HfoSim:
                     continue
                 cos_err = (dx * cb + dy * sb) / dist
                 r = c / dist
-                cos_tol = math.sqrt(1.0 - r * r)  # math.cos(max(12 deg, asin(c / dist)))
+                cos_tol = math.sqrt(1.0 - r * r)  # cos(max(12 deg, asin(c / dist)))
                 if cos_tol > _COS_12:
                     cos_tol = _COS_12
                 if cos_err >= cos_tol:
