@@ -615,6 +615,76 @@ EvalEpisodesOpt = Annotated[
 ]
 
 
+class GuidedAdvantage(str, Enum):
+    """The policy-gradient weight of a COMA student's advised and reused steps."""
+
+    counterfactual = "counterfactual"
+    nonnegative = "nonnegative"
+
+
+class ImitationOf(str, Enum):
+    """Which guided steps a COMA student's imitation term covers."""
+
+    advice_reuse = "advice+reuse"
+    advice = "advice"
+
+
+class ImitationUntil(str, Enum):
+    """Where a COMA student's imitation term stops."""
+
+    always = "always"
+    greedy = "greedy"
+
+
+ImitationOpt = Annotated[
+    float,
+    typer.Option(
+        "--imitation",
+        min=0.0,
+        help="COMA students (USAR): weight of the imitation term on advised and reused steps "
+        "(0 = the original update).",
+    ),
+]
+ImitationOfOpt = Annotated[
+    ImitationOf,
+    typer.Option(
+        "--imitation-of",
+        help="COMA students: imitate advice and internal-model reuse, or fresh advice only.",
+    ),
+]
+ImitationUntilOpt = Annotated[
+    ImitationUntil,
+    typer.Option(
+        "--imitation-until",
+        help="COMA students: imitate on every guided step (always), or only where the "
+        "network's greedy action is not yet the guided one (greedy).",
+    ),
+]
+GuidedAdvantageOpt = Annotated[
+    GuidedAdvantage,
+    typer.Option(
+        "--guided-advantage",
+        help="COMA students: advantage of advised and reused steps, as for any step "
+        "(counterfactual) or clipped at 0 (nonnegative).",
+    ),
+]
+
+
+def _student_coma(
+    imitation: float, of: ImitationOf, until: ImitationUntil, advantage: GuidedAdvantage
+) -> Any:
+    """The advised COMA student's hyperparameters with the guided-step options applied."""
+    from eaa_cli.stages.advise import ADVISED_COMA
+
+    return dataclasses.replace(
+        ADVISED_COMA,
+        guided_imitation=imitation,
+        guided_imitation_of=of.value,
+        guided_imitation_until=until.value,
+        guided_advantage=advantage.value,
+    )
+
+
 class AdviseMethod(str, Enum):
     """Advising methods (``eaa_cli.advising.student.METHODS``)."""
 
@@ -750,6 +820,10 @@ def advise_cmd(
         bool,
         typer.Option("--allow-foreign-tree", help="Accept a tree distilled from another teacher."),
     ] = False,
+    imitation: ImitationOpt = 1.0,
+    imitation_of: ImitationOfOpt = ImitationOf.advice_reuse,
+    imitation_until: ImitationUntilOpt = ImitationUntil.greedy,
+    guided_advantage: GuidedAdvantageOpt = GuidedAdvantage.nonnegative,
     name: NameOpt = None,
     force: ForceOpt = False,
     as_json: JsonOpt = False,
@@ -765,6 +839,7 @@ def advise_cmd(
 
     config = AdviseConfig(
         ppo=dataclasses.replace(ADVISED_PPO, train_on=train_on.value),
+        coma=_student_coma(imitation, imitation_of, imitation_until, guided_advantage),
         heuristic=heuristic.value,
         method=method.value,
         episodes=episodes,
@@ -918,6 +993,16 @@ def transfer_cmd(
     eval_every: EvalEveryOpt = None,
     eval_episodes: EvalEpisodesOpt = 20,
     seed: SeedOpt = 0,
+    decay: Annotated[
+        float,
+        typer.Option(
+            "--decay", min=0.0, max=1.0, help="eaa: reuse decay γ (reuse w.p. γ^episode)."
+        ),
+    ] = 1.0,
+    imitation: ImitationOpt = 1.0,
+    imitation_of: ImitationOfOpt = ImitationOf.advice_reuse,
+    imitation_until: ImitationUntilOpt = ImitationUntil.greedy,
+    guided_advantage: GuidedAdvantageOpt = GuidedAdvantage.nonnegative,
     name: NameOpt = None,
     force: ForceOpt = False,
     as_json: JsonOpt = False,
@@ -944,7 +1029,9 @@ def transfer_cmd(
         budget=budget,
         eval_every=eval_every,
         eval_episodes=eval_episodes,
+        reuse_decay=decay,
         seed=seed,
+        coma=_student_coma(imitation, imitation_of, imitation_until, guided_advantage),
     )
     store = _store(ctx)
     manifest = _advised_run(

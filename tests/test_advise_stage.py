@@ -76,6 +76,56 @@ def test_run_artefact_and_event_log_match_the_counters(store: ArtifactStore) -> 
     assert received == m.metrics["n_explanations"]
 
 
+@pytest.mark.parametrize("method", ["eaa", "aa", "none"])
+def test_curves_report_how_own_advised_and_reused_steps_entered_the_updates(
+    store: ArtifactStore, method: str
+) -> None:
+    m = _run(store, heuristic="early", budget=150, method=method)
+    points = _curves(store, m)["points"]
+    windows = [p["learning"] for p in points[1:]]  # every window after episode 0 has updates
+    assert len(windows) == 3 and "learning" not in points[0]
+    rows = {
+        src: sum(w.get(src, {}).get("rows", 0.0) for w in windows)
+        for src in ("own", "advice", "reuse")
+    }
+    # each advised / reused (agent, step) pair is one guided row of one update
+    assert rows["advice"] == m.metrics["n_advice"]
+    assert rows["reuse"] == m.metrics["n_reuse"]
+    assert sum(rows.values()) == m.metrics["env_steps"] * 2
+    assert (rows["advice"] > 0) == (method != "none")
+    assert (rows["reuse"] > 0) == (method == "eaa")
+    for w in windows:
+        assert sum(v["share"] for v in w.values()) == pytest.approx(1.0)
+        for stats in w.values():
+            assert 0.0 <= stats["negative"] <= 1.0 and 0.0 <= stats["agree"] <= 1.0
+            assert 0.0 < stats["pi_taken"] <= 1.0
+    if method != "none":  # the default: a guided row's weight is max(A, 0), + 1 until greedy
+        for w in windows:
+            for src in ("advice", "reuse"):
+                if src in w:
+                    assert w[src]["weight"] >= -1e-6
+                    assert w[src]["weight"] >= w[src]["advantage"] - 1e-6
+                    # + 1 exactly on the rows whose action was not yet the greedy one
+                    lower = w[src]["advantage"] + (1.0 - w[src]["agree"])
+                    assert w[src]["weight"] >= lower - 1e-6
+
+
+def test_the_original_update_is_one_option_away_and_changes_the_id(store: ArtifactStore) -> None:
+    from eaa_cli.learners.coma import ComaConfig
+    from eaa_cli.stages.advise import ADVISED_COMA
+
+    assert ADVISED_COMA.guided_imitation == 1.0
+    assert ADVISED_COMA.guided_advantage == "nonnegative"
+    assert ADVISED_COMA.guided_imitation_until == "greedy"
+    advised = _run(store, heuristic="early", budget=150)
+    original = _run(store, heuristic="early", budget=150, coma=ComaConfig())
+    assert advised.id != original.id
+    assert "guided_imitation" not in original.config["coma"]
+    assert advised.config["coma"]["guided_imitation"] == 1.0
+    w = _curves(store, original)["points"][1]["learning"]["advice"]
+    assert w["weight"] == pytest.approx(w["advantage"])  # the plain counterfactual advantage
+
+
 def test_budget_reaches_exactly_zero_and_the_exhaustion_episode_is_recorded(
     store: ArtifactStore,
 ) -> None:

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 import pytest
+import typer
 from typer.testing import CliRunner
 
 from eaa_cli.cli import app
@@ -264,3 +265,14 @@ def test_env_set_bad_input_is_one_line(tmp_path: Path, value: str, message: str)
     assert result.exit_code == 1
     assert result.output.startswith(message) and result.output.count("\n") == 1
     assert not [p for p in tmp_path.rglob("*") if p.is_file() and ".locks" not in p.parts]
+
+
+def test_advise_and_transfer_help_defaults_are_the_advised_coma_student() -> None:
+    from eaa_cli.stages.advise import ADVISED_COMA
+
+    for command in ("advise", "transfer"):
+        params = {p.name: p for p in typer.main.get_command(app).commands[command].params}
+        assert params["imitation"].default == ADVISED_COMA.guided_imitation
+        assert params["imitation_of"].default.value == ADVISED_COMA.guided_imitation_of
+        assert params["imitation_until"].default.value == ADVISED_COMA.guided_imitation_until
+        assert params["guided_advantage"].default.value == ADVISED_COMA.guided_advantage

@@ -3,6 +3,7 @@ update, determinism, resume, masking, and a short real training run on USAR."""
 
 from __future__ import annotations
 
+import dataclasses
 import io
 from types import SimpleNamespace
 
@@ -10,6 +11,7 @@ import numpy as np
 import pytest
 import torch
 
+from eaa_cli.envs import make
 from eaa_cli.errors import ConfigError, UnknownNameError
 from eaa_cli.learners import LEARNERS, Learner
 from eaa_cli.learners import coma as coma_module
@@ -25,10 +27,12 @@ from eaa_cli.learners.coma import (
     epsilon_at,
     evaluate,
     greedy_actions,
+    id_document,
     importance,
     policy_probs,
     run_episode,
     sample_actions,
+    source_means,
     td_lambda_targets,
 )
 from eaa_cli.seeding import child_seed, make_rng
@@ -372,7 +376,11 @@ def test_step_logits_equal_the_torch_grucell_forward_with_executed_last_actions(
 
 
 def original_update_losses(learner: ComaLearner, batch: EpisodeBatch):
-    """The original's critic and actor losses with torch autograd (per-step loops, O(T²) TD(λ))."""
+    """The original's critic and actor losses with torch autograd (per-step loops, O(T²) TD(λ)).
+
+    With ``learner.config.guided_*`` set and ``batch.sources``, the actor loss is the guided one
+    written out directly: weight ``max(A, 0)`` (nonnegative) ``+ λ`` on rows with a source > 0.
+    """
     cfg, n_actions = learner.config, learner.n_actions
     n_steps = batch.n_steps
     u = torch.from_numpy(batch.actions)
@@ -413,6 +421,20 @@ def original_update_losses(learner: ComaLearner, batch: EpisodeBatch):
     pi_taken = action_prob.gather(2, u[..., None]).squeeze(2)
     baseline = (q_values * action_prob).sum(dim=2).detach()
     advantage = (q_taken - baseline).detach()
+    if batch.sources is not None:
+        guided = torch.from_numpy(batch.sources > 0)
+        guided_adv = advantage
+        if cfg.guided_advantage == "nonnegative":
+            guided_adv = torch.clamp(advantage, min=0.0)
+        imitate = guided
+        if cfg.guided_imitation_of == "advice":  # fresh advice only, not internal-model reuse
+            imitate = torch.from_numpy(batch.sources == 1)
+        if cfg.guided_imitation_until == "greedy":  # only where u is not the greedy action yet
+            greedy = torch.where(avail > 0, action_prob, -1.0).argmax(dim=2)
+            imitate = guided & (greedy != u)
+        advantage = torch.where(guided, guided_adv, advantage) + torch.where(
+            imitate, cfg.guided_imitation, 0.0
+        )
     actor_loss = -(advantage * torch.log(pi_taken)).sum() / (2 * n_steps)
     return critic_loss, actor_loss
 
@@ -453,6 +475,137 @@ def test_gradients_equal_autograd_of_the_original_losses(terminated, n_steps):
         np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6)
     for got, want in zip(learner._actor.grads, want_actor, strict=True):
         np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-7)
+
+
+@pytest.mark.parametrize(
+    "guided_config",
+    [
+        {"guided_imitation": 1.0},
+        {"guided_advantage": "nonnegative"},
+        {"guided_imitation": 0.3, "guided_advantage": "nonnegative"},
+        {"guided_imitation": 1.0, "guided_imitation_until": "greedy"},
+        {
+            "guided_imitation": 1.0,
+            "guided_imitation_of": "advice",
+            "guided_advantage": "nonnegative",
+        },
+    ],
+)
+def test_guided_rows_gradients_equal_autograd_of_the_guided_loss(guided_config):
+    cfg = ComaConfig(**guided_config)
+    learner = ComaLearner(cfg, obs_dim=16, state_dim=56, n_actions=6, seed=3)
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        learner.update(random_batch(rng, 8, obs_dim=16, state_dim=56, n_actions=6))
+    batch = random_batch(rng, 9, obs_dim=16, state_dim=56, n_actions=6, terminated=True)
+    batch.sources = rng.integers(0, 3, size=batch.actions.shape).astype(np.int8)
+    batch.sources[0] = (1, 2)  # both sources present whatever the draw
+    want_critic, want_actor, _, actor_loss = autograd_gradients(learner, batch)
+    stats = learner._compute_gradients(batch)
+    assert stats["actor_loss"] == pytest.approx(actor_loss, rel=1e-4, abs=1e-7)
+    for got, want in zip(learner._critic.grads, want_critic, strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-6)
+    for got, want in zip(learner._actor.grads, want_actor, strict=True):
+        np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-7)
+    # the same batch without sources is the original's loss, and the guided one differs from it
+    plain = EpisodeBatch(**{**batch.__dict__, "sources": None})
+    assert learner._compute_gradients(plain)["actor_loss"] != pytest.approx(actor_loss)
+
+
+def test_guided_step_statistics_count_rows_and_signs_per_source():
+    learner = ComaLearner(ComaConfig(), obs_dim=16, state_dim=56, n_actions=6, seed=4)
+    rng = np.random.default_rng(2)
+    batch = random_batch(rng, 7, obs_dim=16, state_dim=56, n_actions=6)
+    batch.sources = np.zeros(batch.actions.shape, np.int8)
+    batch.sources[[1, 4], 0] = 1  # two advised rows
+    batch.sources[5, 1] = 2  # one reused row
+    stats = learner._compute_gradients(batch)
+    assert stats["src/rows/own"] == 11 and stats["src/rows/advice"] == 2
+    assert stats["src/rows/reuse"] == 1
+    means = source_means({k: v for k, v in stats.items() if k.startswith("src/")})
+    assert set(means) == {"own", "advice", "reuse"}
+    assert means["advice"]["share"] == pytest.approx(2 / 14)
+    assert sum(m["grad_share"] for m in means.values()) == pytest.approx(1.0)
+    for m in means.values():
+        assert 0.0 <= m["negative"] <= 1.0 and 0.0 <= m["agree"] <= 1.0
+        assert 0.0 < m["pi_taken"] <= 1.0
+    # with the original loss a guided row's weight is its advantage
+    assert means["advice"]["weight"] == pytest.approx(means["advice"]["advantage"])
+
+
+def test_nonnegative_advantage_never_pushes_a_guided_action_down():
+    rng = np.random.default_rng(0)
+    logits = rng.normal(size=(6, 4)).astype(np.float32)
+    avail = np.ones((6, 4), bool)
+    actions = np.array([0, 1, 2, 3, 0, 1])
+    q = rng.normal(size=(6, 4)).astype(np.float32)
+    guided = np.array([True, True, True, False, False, False])
+    _, d_logits, parts = coma_module._policy_gradient(
+        logits, avail, actions, q, 0.1, guided, nonnegative=True
+    )
+    rows = np.arange(6)
+    negative = parts["advantage"] < 0
+    # a guided row with a negative advantage has weight 0 and no gradient at all
+    for r in rows[guided & negative]:
+        assert parts["weight"][r] == 0 and not d_logits[r].any()
+    # gradient descent raises the logit of a guided action (d loss / d logit(u) <= 0)
+    assert (d_logits[rows[guided], actions[guided]] <= 0).all()
+    # the learner's own rows keep their signed advantage
+    np.testing.assert_array_equal(parts["weight"][~guided], parts["advantage"][~guided])
+
+
+def test_imitation_until_greedy_stops_where_the_network_already_agrees():
+    rng = np.random.default_rng(1)
+    logits = rng.normal(size=(8, 4)).astype(np.float32)
+    avail = np.ones((8, 4), bool)
+    avail[0, 2] = False
+    greedy = np.where(avail, logits, -np.inf).argmax(axis=1)
+    actions = greedy.copy()
+    actions[[1, 3, 5]] = (greedy[[1, 3, 5]] + 1) % 4  # three rows where u is not greedy
+    actions[0] = 3 if greedy[0] != 3 else 1
+    q = rng.normal(size=(8, 4)).astype(np.float32)
+    guided = np.ones(8, bool)
+    _, _, always = coma_module._policy_gradient(
+        logits, avail, actions, q, 0.1, guided, imitation=1.0
+    )
+    _, _, until = coma_module._policy_gradient(
+        logits, avail, actions, q, 0.1, guided, imitation=1.0, imitate_until_greedy=True
+    )
+    np.testing.assert_allclose(always["weight"], always["advantage"] + 1.0, rtol=1e-6)
+    not_greedy = actions != greedy
+    np.testing.assert_allclose(until["weight"][not_greedy], until["advantage"][not_greedy] + 1.0)
+    np.testing.assert_array_equal(until["weight"][~not_greedy], until["advantage"][~not_greedy])
+
+
+def test_guided_fields_validate_and_leave_teacher_ids_alone():
+    with pytest.raises(ConfigError, match="'guided_imitation' must be a float >= 0"):
+        ComaConfig(guided_imitation=-1.0)
+    with pytest.raises(ConfigError, match="'guided_advantage' must be one of"):
+        ComaConfig(guided_advantage="clipped")
+    with pytest.raises(ConfigError, match="'guided_imitation_of' must be one of"):
+        ComaConfig(guided_imitation_of="reuse")
+    with pytest.raises(ConfigError, match="'guided_imitation_until' must be one of"):
+        ComaConfig(guided_imitation_until="never")
+    doc = id_document({"coma": dataclasses.asdict(ComaConfig())})
+    assert "guided_imitation" not in doc["coma"] and "guided_advantage" not in doc["coma"]
+    doc = id_document({"coma": dataclasses.asdict(ComaConfig(guided_imitation=0.5))})
+    assert doc["coma"]["guided_imitation"] == 0.5 and "guided_advantage" not in doc["coma"]
+
+
+def test_recorder_keeps_sources_and_drops_them_when_all_own():
+    learner = ComaLearner(ComaConfig(), obs_dim=16, state_dim=56, n_actions=6, seed=0)
+    env = make("usar-4room-norubble")
+    for sources, want in (((0, 0), None), ((1, 2), np.array([[1, 2]], np.int8))):
+        rec = learner.online_recorder(15)
+        obs, masks = env.reset_arrays(0)
+        rec.start(obs, masks, env.state())
+        obs, masks, reward, *_ = env.step_arrays(np.array([0, 0]))
+        rec.step(np.array([0, 0]), reward, obs, masks, env.state(), sources=np.array(sources))
+        batch, _ = rec.finish(terminated=False)
+        if want is None:
+            assert batch.sources is None
+        else:
+            np.testing.assert_array_equal(batch.sources, want)
 
 
 def test_unavailable_executed_action_gives_finite_loss_and_no_gradient_from_its_step():

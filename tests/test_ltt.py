@@ -33,6 +33,7 @@ from eaa_cli.advising.teacher import Teacher
 from eaa_cli.cli import app
 from eaa_cli.errors import ConfigError
 from eaa_cli.events import read_events, summarize
+from eaa_cli.learners.coma import ComaConfig
 from eaa_cli.learners.ppo import PPOConfig
 from eaa_cli.seeding import make_rng
 from eaa_cli.stages.advise import AdviseConfig, advise
@@ -401,8 +402,19 @@ _GOLDEN = {
 )
 def test_other_methods_keep_their_stored_config(key) -> None:
     family, learner, method, extra = key
-    doc = AdviseConfig(method=method, **dict(extra)).to_dict(family, learner)
+    # COMA students: the original update (ComaConfig()) keeps the ids of before the imitation term
+    original = {"coma": ComaConfig()} if learner == "coma" else {}
+    doc = AdviseConfig(method=method, **original, **dict(extra)).to_dict(family, learner)
     assert hashlib.sha256(canonical_json(doc).encode()).hexdigest()[:16] == _GOLDEN[key]
+
+
+def test_the_advised_coma_default_differs_from_the_original_only_by_its_guided_fields() -> None:
+    default = AdviseConfig().to_dict("4room", "coma")
+    original = AdviseConfig(coma=ComaConfig()).to_dict("4room", "coma")
+    assert default["coma"].pop("guided_imitation") == 1.0
+    assert default["coma"].pop("guided_imitation_until") == "greedy"
+    assert default["coma"].pop("guided_advantage") == "nonnegative"
+    assert default == original
 
 
 # --- CLI ------------------------------------------------------------------------------------------

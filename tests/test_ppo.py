@@ -596,7 +596,9 @@ def test_dropout_in_sgd_only() -> None:
         kls[p] = learner.update(_random_batch(learner, 40, seed=3))["kl"]
         assert not learner.model.training  # back in eval mode for acting
     assert kls[0.5] > 1e-3
-    assert kls[0.0] < 1e-9
+    # without dropout old and new log-probs differ only by float32 rounding (which depends on the
+    # CPU's vector unit): KL = Σ p·(log p − log q) is then a few float32 epsilons at most
+    assert kls[0.0] < 8 * np.finfo(np.float32).eps
 
 
 # --------------------------------------------------------------------------------------------------

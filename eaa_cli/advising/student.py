@@ -12,7 +12,9 @@ An agent with a single legal action (HFO between its decision epochs) has nothin
 takes that action, and neither the internal model nor the teacher is consulted.
 
 The learner is trained on the EXECUTED actions (advised, reused or its own; a PPO student can
-record its sampled ones instead, the original Pacman code's behaviour), and the teacher network sees
+record its sampled ones instead, the original Pacman code's behaviour), with who decided each one
+(``sources``: :data:`OWN`, :data:`ADVICE`, :data:`REUSE`), so that the update can treat guided
+steps apart (COMA's ``guided_imitation``, ``guided_advantage``); and the teacher network sees
 every step with those executed actions. The learner records the episode through its
 ``online_recorder``: COMA keeps the episode for one update at its end (``EpisodeResult.batch``),
 PPO fills its rollout buffer and updates whenever the buffer is full. Methods (:data:`METHODS`):
@@ -53,6 +55,10 @@ from eaa_cli.trees.paths import tree_inputs
 __all__ = [
     "Method",
     "METHODS",
+    "OWN",
+    "ADVICE",
+    "REUSE",
+    "SOURCE_NAMES",
     "StudentConfig",
     "Student",
     "EpisodeResult",
@@ -65,6 +71,12 @@ logger = logging.getLogger(__name__)
 
 EventLog = Callable[[Any, int], None]
 """``log(event, clock)``: where a run's events go."""
+
+OWN, ADVICE, REUSE = 0, 1, 2
+"""Who decided an executed action (the ``sources`` a learner's recorder gets per step): the
+student's own policy, fresh teacher advice, or reuse of what the student stored (its internal
+model, or a memory baseline's advice memory)."""
+SOURCE_NAMES: tuple[str, ...] = ("own", "advice", "reuse")
 
 
 @dataclass(frozen=True)
@@ -317,6 +329,7 @@ def run_training_episode(
                 rng=rng,
             )
         executed = proposal.copy()
+        sources = np.zeros(n, dtype=np.int8)  # OWN unless advice or reuse decides below
         single = (masks > 0).sum(axis=1) <= 1
         for i in range(n):
             if single[i]:  # one legal action (HFO between decision epochs): nothing to decide
@@ -335,6 +348,7 @@ def run_training_episode(
                     logits[i],
                     int(proposal[i]),
                     executed,
+                    sources,
                     counts,
                     rng,
                     log,
@@ -381,6 +395,7 @@ def run_training_episode(
                             i,
                             action,
                             executed,
+                            sources,
                             counts,
                             log,
                             episode_idx,
@@ -413,6 +428,7 @@ def run_training_episode(
             if advice is None:
                 continue
             executed[i] = advice.action
+            sources[i] = ADVICE
             counts[0] += 1
             student.n_advice[i] += 1
             path = advice.explanation
@@ -455,6 +471,7 @@ def run_training_episode(
             masks,
             env.state(),
             proposal=proposal,
+            sources=sources,
             terminated=terminated,
             truncated=truncated,
         )
@@ -503,6 +520,7 @@ def _memory_step(
     logits: NDArray,
     proposal: int,
     executed: NDArray,
+    sources: NDArray,
     counts: list[int],
     rng: np.random.Generator,
     log: EventLog | None,
@@ -527,6 +545,7 @@ def _memory_step(
             i,
             int(action),
             executed,
+            sources,
             counts,
             log,
             episode_idx,
@@ -542,6 +561,7 @@ def _memory_step(
     advice = teacher.advise(i, student_action=proposal, tree_input=None, training=True)
     assert advice is not None, "a memory-based method's teacher advises whenever asked"
     executed[i] = advice.action
+    sources[i] = ADVICE
     memory.store(i, key, advice.action, logits=logits)
     counts[0] += 1
     student.n_advice[i] += 1
@@ -556,6 +576,7 @@ def _reuse(
     i: int,
     action: int,
     executed: NDArray,
+    sources: NDArray,
     counts: list[int],
     log: EventLog | None,
     episode_idx: int,
@@ -566,6 +587,7 @@ def _reuse(
     """Agent ``i`` executes a stored action: count it and log ``/reuse`` (``where`` = the event's
     leaf_id, explanation_ids and, for an advice memory, memory_key)."""
     executed[i] = action
+    sources[i] = REUSE
     counts[2] += 1
     student.n_reuse[i] += 1
     if log is not None:

@@ -64,7 +64,7 @@ from __future__ import annotations
 import copy
 import logging
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
@@ -86,6 +86,8 @@ from eaa_cli.seeding import torch_init_seed
 
 __all__ = [
     "ComaConfig",
+    "GUIDED_DEFAULTS",
+    "id_document",
     "td_lambda_targets",
     "epsilon_at",
     "policy_probs",
@@ -98,6 +100,9 @@ __all__ = [
     "ComaCritic",
     "EpisodeBatch",
     "EpisodeRecorder",
+    "SOURCES",
+    "source_sums",
+    "source_means",
     "ComaLearner",
     "run_episode",
     "evaluate",
@@ -143,6 +148,21 @@ class ComaConfig:
     """updates between hard target-critic copies (original: 200)"""
     grad_norm_clip: float = 10.0
     """max global gradient norm, per network (original: 10)"""
+    guided_imitation: float = 0.0
+    """weight λ of an imitation term ``−λ·log π(u)`` on GUIDED steps, those whose executed action
+    came from the teacher's advice or the student's internal model (0 = the original: such steps
+    enter only the policy gradient). Advised students use :data:`ADVISED_COMA`."""
+    guided_imitation_of: Literal["advice+reuse", "advice"] = "advice+reuse"
+    """which guided steps the imitation term covers: advice and internal-model reuse, or fresh
+    teacher advice only (reused steps then get only the policy gradient)"""
+    guided_imitation_until: Literal["always", "greedy"] = "always"
+    """where the imitation term applies: on every guided step, or only on those whose action is
+    not yet the network's greedy choice (a large-margin rule as in DQfD: once the network agrees
+    with the guidance, the policy gradient alone trains that step)"""
+    guided_advantage: Literal["counterfactual", "nonnegative"] = "counterfactual"
+    """the policy-gradient weight of guided steps: the counterfactual advantage as for any step
+    (the original), or ``max(A, 0)``, so that a critic that over-rates the overridden action
+    never pushes the guided action down"""
 
     def __post_init__(self) -> None:
         for name in ("rnn_hidden_dim", "critic_dim", "target_update_cycle"):
@@ -161,6 +181,46 @@ class ComaConfig:
             raise ConfigError(
                 f"'epsilon_anneal' must be a float >= 0; got {self.epsilon_anneal!r}."
             )
+        if not is_real(self.guided_imitation) or not self.guided_imitation >= 0:
+            raise ConfigError(
+                f"'guided_imitation' must be a float >= 0; got {self.guided_imitation!r}."
+            )
+        if self.guided_imitation_of not in ("advice+reuse", "advice"):
+            raise ConfigError(
+                f"'guided_imitation_of' must be one of advice+reuse, advice; got "
+                f"{self.guided_imitation_of!r}."
+            )
+        if self.guided_imitation_until not in ("always", "greedy"):
+            raise ConfigError(
+                f"'guided_imitation_until' must be one of always, greedy; got "
+                f"{self.guided_imitation_until!r}."
+            )
+        if self.guided_advantage not in ("counterfactual", "nonnegative"):
+            raise ConfigError(
+                f"'guided_advantage' must be one of counterfactual, nonnegative; got "
+                f"{self.guided_advantage!r}."
+            )
+
+
+GUIDED_DEFAULTS: dict[str, Any] = {
+    "guided_imitation": 0.0,
+    "guided_imitation_of": "advice+reuse",
+    "guided_imitation_until": "always",
+    "guided_advantage": "counterfactual",
+}
+"""The guided-step fields at the original's values (the :class:`ComaConfig` defaults)."""
+
+
+def id_document(doc: dict[str, Any]) -> dict[str, Any]:
+    """``doc`` (a stage config's ``asdict``) with its ``coma`` section's guided-step fields
+    dropped where they have the original's values, so the ids of runs without guided steps
+    (teachers, scratch students) are those of the code before the fields existed."""
+    coma = doc.get("coma")
+    if isinstance(coma, dict):
+        for name, value in GUIDED_DEFAULTS.items():
+            if name in coma and coma[name] == value:
+                coma.pop(name)
+    return doc
 
 
 # --------------------------------------------------------------------------------------------------
@@ -481,11 +541,23 @@ def _policy_gradient(
     actions: NDArray[np.int64],
     q: NDArray[np.float32],
     epsilon: float,
-) -> tuple[float, NDArray[np.float32]]:
-    """COMA actor loss ``−mean A·log π(u)`` and its gradient w.r.t. the logits (rows = agent-steps).
+    guided: NDArray[np.bool_] | None = None,
+    *,
+    imitation: float = 0.0,
+    imitate: NDArray[np.bool_] | None = None,
+    imitate_until_greedy: bool = False,
+    nonnegative: bool = False,
+) -> tuple[float, NDArray[np.float32], dict[str, NDArray]]:
+    """COMA actor loss ``−mean w·log π(u)`` and its gradient w.r.t. the logits (rows = agent-steps).
 
-    π is :func:`policy_probs`; ``A = Q(u) − Σ_a π(a)·Q(a)`` is a constant. Rows whose executed
-    action is unavailable contribute 0 to the loss and to the gradient.
+    π is :func:`policy_probs`; ``A = Q(u) − Σ_a π(a)·Q(a)`` is a constant. The weight ``w`` is
+    ``A`` on the learner's own rows; on ``guided`` rows (advised or reused actions) it is ``A``
+    (or ``max(A, 0)`` with ``nonnegative``) plus ``imitation``, so the loss gains the imitation
+    term ``−imitation·mean_rows guided·log π(u)``. The imitation applies to the ``imitate`` rows
+    (default: all guided rows) and, with ``imitate_until_greedy``, only to those whose action is
+    not the greedy one of ``logits`` (over the available actions). Rows
+    whose executed action is unavailable contribute 0 to the loss and to the gradient. Also
+    returns the rows' ``advantage``, ``weight`` and ``pi_taken`` (for the learner's statistics).
     """
     n_rows = logits.shape[0]
     rows = np.arange(n_rows)
@@ -498,15 +570,76 @@ def _policy_gradient(
     valid = avail[rows, actions]
     pi_taken = np.where(valid, pi[rows, actions], 1.0)
     advantage = q[rows, actions] - (q * pi).sum(axis=1)
-    loss = float(-(advantage * np.log(pi_taken)).mean())
+    weight = advantage
+    if guided is not None and (imitation or nonnegative):
+        guided_weight = np.maximum(advantage, 0.0) if nonnegative else advantage
+        imitate = guided if imitate is None else imitate
+        if imitate_until_greedy:
+            imitate = imitate & (np.where(avail, logits, -np.inf).argmax(axis=1) != actions)
+        weight = np.where(guided, guided_weight, advantage) + np.where(
+            imitate, np.float32(imitation), np.float32(0.0)
+        )
+    loss = float(-(weight * np.log(pi_taken)).mean())
     # dLoss/dlog π(u), then back through π = masked / Σ masked, the ε-mix and the softmax
-    c = np.where(valid, -advantage / n_rows, 0.0).astype(np.float32)
+    c = np.where(valid, -weight / n_rows, 0.0).astype(np.float32)
     d_masked = -(c[:, None] / total) * avail
     masked_taken = np.where(valid, masked[rows, actions], 1.0)
     d_masked[rows, actions] += c / masked_taken
     d_soft = (1.0 - epsilon) * d_masked
     d_logits = soft * (d_soft - (d_soft * soft).sum(axis=1, keepdims=True))
-    return loss, d_logits.astype(np.float32, copy=False)
+    parts = {"advantage": advantage, "weight": weight, "pi_taken": np.where(valid, pi_taken, 0.0)}
+    return loss, d_logits.astype(np.float32, copy=False), parts
+
+
+SOURCES: tuple[str, ...] = ("own", "advice", "reuse")
+"""Names of :attr:`EpisodeBatch.sources` 0, 1, 2 in the learner's statistics."""
+
+
+def source_sums(sources: NDArray[np.int64], **per_row: NDArray) -> dict[str, float]:
+    """Per-source sums of row statistics, ``{"src/<stat>/<source>": sum}``, for sources present.
+
+    Always includes ``src/rows/<source>`` (the row count) and ``src/negative/<source>`` (rows with
+    ``advantage <= 0``) when ``advantage`` is given. Sums (not means) so that a caller can add
+    them over many updates and divide by the rows once (:func:`source_means`).
+    """
+    n_src = len(SOURCES)
+    counts = np.bincount(sources, minlength=n_src)
+    out: dict[str, float] = {}
+    sums = {k: np.bincount(sources, weights=np.asarray(v, np.float64), minlength=n_src)
+            for k, v in per_row.items()}  # fmt: skip
+    if "advantage" in per_row:
+        sums["negative"] = np.bincount(
+            sources, weights=(np.asarray(per_row["advantage"]) <= 0).astype(np.float64),
+            minlength=n_src,
+        )  # fmt: skip
+    for s, name in enumerate(SOURCES):
+        if counts[s]:
+            out[f"src/rows/{name}"] = float(counts[s])
+            for k, v in sums.items():
+                out[f"src/{k}/{name}"] = float(v[s])
+    return out
+
+
+def source_means(sums: dict[str, float]) -> dict[str, dict[str, float]]:
+    """``{source: {stat: mean per row, "rows": count, "share": rows / all rows}}`` of summed
+    :func:`source_sums` statistics, plus ``grad_share`` (the source's share of the actor's
+    gradient on the logits, Σ|w|·(1 − π(u)) over its rows) where ``grad`` was summed."""
+    total = sum(v for k, v in sums.items() if k.startswith("src/rows/"))
+    grad_total = sum(v for k, v in sums.items() if k.startswith("src/grad/"))
+    out: dict[str, dict[str, float]] = {}
+    for name in SOURCES:
+        rows = sums.get(f"src/rows/{name}", 0.0)
+        if not rows:
+            continue
+        stats = {"rows": rows, "share": rows / total}
+        if grad_total > 0:
+            stats["grad_share"] = sums.get(f"src/grad/{name}", 0.0) / grad_total
+        for key, value in sums.items():
+            _, stat, src = key.split("/")
+            if src == name and stat != "rows":
+                stats[stat] = value / rows
+        out[name] = stats
+    return out
 
 
 def _clip_grad_norm_(grads: NDArray[np.float32], max_norm: float) -> float:
@@ -586,6 +719,9 @@ class EpisodeBatch:
     rewards : (T,) float32 team rewards
     terminated : True if the last step terminated the episode (False: truncated at the limit)
     epsilon : ε the episode was collected with; it enters π in the actor loss
+    sources : (T, n_agents) int8 who decided each executed action: 0 the learner's own policy,
+        1 teacher advice, 2 the student's stored advice (internal model); None = all its own.
+        Steps with a source > 0 are GUIDED (``ComaConfig.guided_imitation``, ``guided_advantage``)
     """
 
     obs: NDArray[np.float32]
@@ -595,6 +731,7 @@ class EpisodeBatch:
     rewards: NDArray[np.float32]
     terminated: bool
     epsilon: float
+    sources: NDArray[np.int8] | None = None
 
     @property
     def n_steps(self) -> int:
@@ -864,8 +1001,23 @@ class ComaLearner:
             batch, actor_inputs(batch.obs, actions, n_actions)
         )
         avail = np.asarray(batch.masks[:n_steps]).reshape(n_rows, n_actions) > 0
-        actor_loss, d_logits = _policy_gradient(
-            logits.reshape(n_rows, n_actions), avail, u, q, batch.epsilon
+        sources = (
+            np.zeros(n_rows, dtype=np.int64)
+            if batch.sources is None
+            else np.asarray(batch.sources, dtype=np.int64).reshape(n_rows)
+        )
+        flat_logits = logits.reshape(n_rows, n_actions)
+        actor_loss, d_logits, parts = _policy_gradient(
+            flat_logits,
+            avail,
+            u,
+            q,
+            batch.epsilon,
+            sources > 0,
+            imitation=cfg.guided_imitation,
+            imitate=sources == 1 if cfg.guided_imitation_of == "advice" else sources > 0,
+            imitate_until_greedy=cfg.guided_imitation_until == "greedy",
+            nonnegative=cfg.guided_advantage == "nonnegative",
         )
         _actor_backward(
             self._actor.params,
@@ -873,10 +1025,21 @@ class ComaLearner:
             d_logits.reshape(n_steps, n_agents, n_actions),
             self._actor.grads,
         )
+        agree = np.where(avail, flat_logits, -np.inf).argmax(axis=1) == u
         return {
             "critic_loss": float(np.mean(td_error * td_error)),
             "actor_loss": actor_loss,
             "q_taken_mean": float(q_taken.mean()),
+            **source_sums(
+                sources,
+                advantage=parts["advantage"],
+                weight=parts["weight"],
+                # |w|·(1 − π(u)): the size of the row's gradient on its logits (up to the ε-mix)
+                grad=np.abs(parts["weight"]) * (1.0 - parts["pi_taken"]),
+                pi_taken=parts["pi_taken"],
+                agree=agree,
+                td_sq=td_error * td_error,
+            ),
         }
 
     def update(self, batch: EpisodeBatch) -> dict[str, float]:
@@ -1028,6 +1191,7 @@ class EpisodeRecorder:
         self.b_states = np.zeros((limit + 1, learner.state_dim), dtype=np.float32)
         self.b_masks = np.zeros((limit + 1, n, n_actions), dtype=np.int8)
         self.b_actions = np.zeros((limit, n), dtype=np.int64)
+        self.b_sources = np.zeros((limit, n), dtype=np.int8)
         self.b_rewards = np.zeros(limit, dtype=np.float32)
         self.t = 0
         self.episode_return = 0.0
@@ -1049,15 +1213,20 @@ class EpisodeRecorder:
         obs: NDArray,
         masks: NDArray,
         state: NDArray,
+        *,
+        sources: NDArray | None = None,
         **_: Any,
     ) -> None:
         """Record the executed ``actions``, their ``reward`` and the next observation.
 
-        Extra keywords of the online-recorder protocol (``proposal``, ``terminated``, ...) are
-        accepted and ignored: COMA learns from the executed actions of whole episodes.
+        ``sources`` says who decided each action (:attr:`EpisodeBatch.sources`; None = the
+        learner). Other keywords of the online-recorder protocol (``proposal``, ``terminated``,
+        ...) are accepted and ignored: COMA learns from the executed actions of whole episodes.
         """
         t = self.t
         self.b_actions[t], self.b_rewards[t] = actions, reward
+        if sources is not None:
+            self.b_sources[t] = sources
         self.t = t = t + 1
         self.b_obs[t], self.b_masks[t], self.b_states[t] = obs, masks, state
         self.episode_return += reward
@@ -1077,6 +1246,7 @@ class EpisodeRecorder:
             rewards=self.b_rewards[:t],
             terminated=bool(terminated),
             epsilon=float(epsilon),
+            sources=self.b_sources[:t] if self.b_sources[:t].any() else None,
         )
 
 

@@ -967,10 +967,13 @@ class OnlineRollout:
         proposal: NDArray,
         terminated: bool,
         truncated: bool,
+        sources: NDArray | None = None,
     ) -> None:
         """Record the step that :meth:`PPOLearner.step_logits` saw; update when the buffer fills.
 
         ``actions`` were executed, ``proposal`` was sampled; ``obs`` is the next observation.
+        ``sources`` (who decided each action) is accepted and not used: what an advised step
+        trains is ``config.train_on``.
         """
         learner = self.learner
         step_obs, logits, values = learner._step

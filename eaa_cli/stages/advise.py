@@ -65,7 +65,7 @@ from eaa_cli.advising.teacher import Teacher
 from eaa_cli.envs import make, make_vec, spec
 from eaa_cli.errors import ConfigError, is_int
 from eaa_cli.events import Episode, Eval, EventWriter
-from eaa_cli.learners.coma import ComaConfig
+from eaa_cli.learners.coma import ComaConfig, id_document, source_means
 from eaa_cli.learners.ppo import PPOConfig
 from eaa_cli.learners.sarsa import SarsaConfig
 from eaa_cli.seeding import child_seed, make_rng, single_threaded
@@ -93,6 +93,7 @@ __all__ = [
     "load_run",
     "DEFAULT_EPISODES",
     "ADVISED_LEARNERS",
+    "ADVISED_COMA",
     "settings_family",
     "CURVES_FILE",
     "MODEL_FILE",
@@ -123,13 +124,23 @@ def drop_other_learners(doc: dict[str, Any], learner: str) -> dict[str, Any]:
     for other in ADVISED_LEARNERS:
         if other != learner:
             doc.pop(other)
-    return doc
+    return id_document(doc)
 
 
 ADVISED_PPO = PPOConfig(n_envs=1, rollout_fragment_length=5000, train_on="executed-behaviour")
 """An advised PPO student (Pacman): the original's values (one game, an update every 5,000
 steps), trained on its executed actions with the behaviour policy's log-probs
 (``learners.ppo`` notes, 4)."""
+
+ADVISED_COMA = ComaConfig(
+    guided_imitation=1.0, guided_imitation_until="greedy", guided_advantage="nonnegative"
+)
+"""An advised COMA student (USAR): the original's hyperparameters, and on its guided steps (advised
+or reused actions) a non-negative advantage plus an imitation term of weight 1 wherever the
+network's greedy action is not yet the guided one (``learners.coma``'s ``guided_*`` fields).
+With the original update the critic over-rates the overridden action, the advised action's
+counterfactual advantage is mostly negative and the student's own network learns *against* the
+advice (docs/learning-from-advice.md); ``ComaConfig()`` restores it."""
 
 BUDGET_PER_AGENT: frozenset[str] = frozenset({"hfo"})
 """Env families whose budget is per agent (the original HFO ran one teacher process per agent,
@@ -197,8 +208,8 @@ class AdviseConfig:
     parameters, or Zhu et al.'s own (``advising.reuse``; zhu's Q-change is not available)"""
     seed: int = 0
     """the one seed every random draw derives from"""
-    coma: ComaConfig = field(default_factory=ComaConfig)
-    """the student's COMA hyperparameters (USAR; the original's values)"""
+    coma: ComaConfig = ADVISED_COMA
+    """the student's COMA hyperparameters (USAR; :data:`ADVISED_COMA`)"""
     ppo: PPOConfig = ADVISED_PPO
     """the student's PPO hyperparameters (Pacman; :data:`ADVISED_PPO`)"""
     sarsa: SarsaConfig = field(default_factory=SarsaConfig)
@@ -636,6 +647,7 @@ def _run(
     clock = 0
     recent: deque[float] = deque(maxlen=100)
     since_eval: list[float] = []
+    by_source: dict[str, float] = {}  # the updates' per-source sums since the last evaluation
 
     with EventWriter(out / EVENTS_FILE, metadata=metadata) as writer:
 
@@ -675,6 +687,9 @@ def _run(
                 n_explanations=sum(student.n_explanations),
                 n_reuse=sum(student.n_reuse),
             )
+            if by_source:  # how own, advised and reused steps entered the updates of the window
+                point["learning"] = source_means(by_source)
+                by_source.clear()
             if plan.shift is not None:
                 point["n_reject"] = sum(student.n_reject)
             if student.reuse is not None:
@@ -708,6 +723,8 @@ def _run(
                 clock=clock,
             )
             stats = learner.update(res.batch) if per_episode_update else res.stats
+            for key in [k for k in stats if k.startswith("src/")]:
+                by_source[key] = by_source.get(key, 0.0) + stats.pop(key)
             if teacher is not None:
                 budget_left = teacher.budget
                 if budget_left == 0 and exhausted_at is None and settings.budget > 0:

@@ -81,6 +81,7 @@ from eaa_cli.learners.ppo import PPOConfig
 from eaa_cli.learners.sarsa import SarsaConfig
 from eaa_cli.seeding import child_seed, make_rng, single_threaded
 from eaa_cli.stages.advise import (
+    ADVISED_COMA,
     ADVISED_LEARNERS,
     ADVISED_PPO,
     BUDGET_PER_AGENT,
@@ -169,7 +170,7 @@ class LttConfig:
     14-room 30,000)"""
     seed: int = 0
     """the seed the perturbations, session seeds and reference episodes derive from"""
-    coma: ComaConfig = field(default_factory=ComaConfig)
+    coma: ComaConfig = ADVISED_COMA
     """the session student's COMA hyperparameters (USAR; as ``advise``)"""
     ppo: PPOConfig = ADVISED_PPO
     """the session student's PPO hyperparameters (Pacman; as ``advise``)"""

@@ -37,7 +37,7 @@ from eaa_cli.envs import make, make_vec, spec
 from eaa_cli.errors import ConfigError, check_int
 from eaa_cli.events import Episode, Eval, EventWriter
 from eaa_cli.learners import LEARNERS, ppo, sarsa
-from eaa_cli.learners.coma import ComaConfig, ComaLearner, run_episode
+from eaa_cli.learners.coma import ComaConfig, ComaLearner, id_document, run_episode
 from eaa_cli.learners.ppo import PPOConfig, PPOLearner
 from eaa_cli.learners.sarsa import SarsaConfig, SarsaLearner
 from eaa_cli.seeding import child_seed, make_rng, single_threaded
@@ -114,7 +114,7 @@ class TrainTeacherConfig:
         for key in ("episodes", "iterations", "coma", "ppo", "sarsa"):
             if key not in keep:
                 doc.pop(key)
-        return doc
+        return id_document(doc)
 
 
 @dataclass(frozen=True)

@@ -44,9 +44,10 @@ from eaa_cli.advising.reflection import FeatureShift, check_compatible
 from eaa_cli.advising.student import Method
 from eaa_cli.envs import make, spec
 from eaa_cli.errors import ConfigError, is_int
-from eaa_cli.learners.coma import ComaConfig
+from eaa_cli.learners.coma import ComaConfig, id_document
 from eaa_cli.seeding import single_threaded
 from eaa_cli.stages.advise import (
+    ADVISED_COMA,
     MODEL_FILE,
     STUDENT_FILE,
     STUDENT_INFO_FILE,
@@ -134,10 +135,14 @@ class TransferConfig:
     """training episodes between evaluations; None = max(1, episodes // 200)"""
     eval_episodes: int = 20
     """greedy episodes per evaluation point"""
+    reuse_decay: float = 1.0
+    """eaa: reuse decay γ (paper Alg. 1: reuse the internal model w.p. γ^j in target episode j);
+    1.0 = never decay"""
     seed: int = 0
     """the one seed every random draw derives from"""
-    coma: ComaConfig = field(default_factory=ComaConfig)
-    """the student's COMA hyperparameters (the original's values)"""
+    coma: ComaConfig = ADVISED_COMA
+    """the student's COMA hyperparameters (``advise.ADVISED_COMA``: the original's values plus
+    the imitation term on guided steps; scratch and NN students have none)"""
 
     def __post_init__(self) -> None:
         if self.method not in TRANSFER_METHODS:
@@ -179,6 +184,7 @@ class TransferConfig:
             eval_every=self.eval_every,
             eval_episodes=self.eval_episodes,
             teacher_mode="tree" if self.teacher_mode == "tree" else "network",
+            reuse_decay=self.reuse_decay,
             seed=self.seed,
             coma=self.coma,
         )
@@ -210,7 +216,7 @@ def transfer_store_config(
         target = make(config.target_env, **config.target_overrides)
     shift = FeatureShift.between(source, target, source=source_env, target=config.target_env)
     settings = config.advise_config().settings(settings_family(config.target_env, target))
-    doc = asdict(config)
+    doc = id_document(asdict(config))
     doc.update(
         source_env=source_env,
         source_overrides=dict(source_overrides),
