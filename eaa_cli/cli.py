@@ -671,13 +671,18 @@ GuidedAdvantageOpt = Annotated[
 
 
 def _student_coma(
-    imitation: float, of: ImitationOf, until: ImitationUntil, advantage: GuidedAdvantage
+    imitation: float,
+    of: ImitationOf,
+    until: ImitationUntil,
+    advantage: GuidedAdvantage,
+    *,
+    transfer: bool = False,
 ) -> Any:
     """The advised COMA student's hyperparameters with the guided-step options applied."""
-    from eaa_cli.stages.advise import ADVISED_COMA
+    from eaa_cli.stages.advise import ADVISED_COMA, TRANSFER_COMA
 
     return dataclasses.replace(
-        ADVISED_COMA,
+        TRANSFER_COMA if transfer else ADVISED_COMA,
         guided_imitation=imitation,
         guided_imitation_of=of.value,
         guided_imitation_until=until.value,
@@ -822,7 +827,7 @@ def advise_cmd(
     ] = False,
     imitation: ImitationOpt = 1.0,
     imitation_of: ImitationOfOpt = ImitationOf.advice_reuse,
-    imitation_until: ImitationUntilOpt = ImitationUntil.greedy,
+    imitation_until: ImitationUntilOpt = ImitationUntil.always,
     guided_advantage: GuidedAdvantageOpt = GuidedAdvantage.nonnegative,
     name: NameOpt = None,
     force: ForceOpt = False,
@@ -1002,7 +1007,7 @@ def transfer_cmd(
     imitation: ImitationOpt = 1.0,
     imitation_of: ImitationOfOpt = ImitationOf.advice_reuse,
     imitation_until: ImitationUntilOpt = ImitationUntil.greedy,
-    guided_advantage: GuidedAdvantageOpt = GuidedAdvantage.nonnegative,
+    guided_advantage: GuidedAdvantageOpt = GuidedAdvantage.counterfactual,
     name: NameOpt = None,
     force: ForceOpt = False,
     as_json: JsonOpt = False,
@@ -1031,7 +1036,9 @@ def transfer_cmd(
         eval_episodes=eval_episodes,
         reuse_decay=decay,
         seed=seed,
-        coma=_student_coma(imitation, imitation_of, imitation_until, guided_advantage),
+        coma=_student_coma(
+            imitation, imitation_of, imitation_until, guided_advantage, transfer=True
+        ),
     )
     store = _store(ctx)
     manifest = _advised_run(

@@ -99,7 +99,7 @@ def test_curves_report_how_own_advised_and_reused_steps_entered_the_updates(
         for stats in w.values():
             assert 0.0 <= stats["negative"] <= 1.0 and 0.0 <= stats["agree"] <= 1.0
             assert 0.0 < stats["pi_taken"] <= 1.0
-    if method != "none":  # the default: a guided row's weight is max(A, 0), + 1 until greedy
+    if method != "none":  # the default: a guided row's weight is max(A, 0) + 1
         for w in windows:
             for src in ("advice", "reuse"):
                 if src in w:
@@ -108,6 +108,7 @@ def test_curves_report_how_own_advised_and_reused_steps_entered_the_updates(
                     # + 1 exactly on the rows whose action was not yet the greedy one
                     lower = w[src]["advantage"] + (1.0 - w[src]["agree"])
                     assert w[src]["weight"] >= lower - 1e-6
+                    assert w[src]["weight"] >= 1.0 - 1e-6  # until "always": + 1 on every row
 
 
 def test_the_original_update_is_one_option_away_and_changes_the_id(store: ArtifactStore) -> None:
@@ -116,7 +117,7 @@ def test_the_original_update_is_one_option_away_and_changes_the_id(store: Artifa
 
     assert ADVISED_COMA.guided_imitation == 1.0
     assert ADVISED_COMA.guided_advantage == "nonnegative"
-    assert ADVISED_COMA.guided_imitation_until == "greedy"
+    assert ADVISED_COMA.guided_imitation_until == "always"
     advised = _run(store, heuristic="early", budget=150)
     original = _run(store, heuristic="early", budget=150, coma=ComaConfig())
     assert advised.id != original.id

@@ -267,12 +267,12 @@ def test_env_set_bad_input_is_one_line(tmp_path: Path, value: str, message: str)
     assert not [p for p in tmp_path.rglob("*") if p.is_file() and ".locks" not in p.parts]
 
 
-def test_advise_and_transfer_help_defaults_are_the_advised_coma_student() -> None:
-    from eaa_cli.stages.advise import ADVISED_COMA
+def test_advise_and_transfer_help_defaults_are_their_stages_coma_students() -> None:
+    from eaa_cli.stages.advise import ADVISED_COMA, TRANSFER_COMA
 
-    for command in ("advise", "transfer"):
+    for command, coma in (("advise", ADVISED_COMA), ("transfer", TRANSFER_COMA)):
         params = {p.name: p for p in typer.main.get_command(app).commands[command].params}
-        assert params["imitation"].default == ADVISED_COMA.guided_imitation
-        assert params["imitation_of"].default.value == ADVISED_COMA.guided_imitation_of
-        assert params["imitation_until"].default.value == ADVISED_COMA.guided_imitation_until
-        assert params["guided_advantage"].default.value == ADVISED_COMA.guided_advantage
+        assert params["imitation"].default == coma.guided_imitation
+        assert params["imitation_of"].default.value == coma.guided_imitation_of
+        assert params["imitation_until"].default.value == coma.guided_imitation_until
+        assert params["guided_advantage"].default.value == coma.guided_advantage

@@ -412,7 +412,6 @@ def test_the_advised_coma_default_differs_from_the_original_only_by_its_guided_f
     default = AdviseConfig().to_dict("4room", "coma")
     original = AdviseConfig(coma=ComaConfig()).to_dict("4room", "coma")
     assert default["coma"].pop("guided_imitation") == 1.0
-    assert default["coma"].pop("guided_imitation_until") == "greedy"
     assert default["coma"].pop("guided_advantage") == "nonnegative"
     assert default == original
 

@@ -94,6 +94,7 @@ __all__ = [
     "DEFAULT_EPISODES",
     "ADVISED_LEARNERS",
     "ADVISED_COMA",
+    "TRANSFER_COMA",
     "settings_family",
     "CURVES_FILE",
     "MODEL_FILE",
@@ -132,15 +133,20 @@ ADVISED_PPO = PPOConfig(n_envs=1, rollout_fragment_length=5000, train_on="execut
 steps), trained on its executed actions with the behaviour policy's log-probs
 (``learners.ppo`` notes, 4)."""
 
-ADVISED_COMA = ComaConfig(
-    guided_imitation=1.0, guided_imitation_until="greedy", guided_advantage="nonnegative"
-)
+ADVISED_COMA = ComaConfig(guided_imitation=1.0, guided_advantage="nonnegative")
 """An advised COMA student (USAR): the original's hyperparameters, and on its guided steps (advised
-or reused actions) a non-negative advantage plus an imitation term of weight 1 wherever the
-network's greedy action is not yet the guided one (``learners.coma``'s ``guided_*`` fields).
+or reused actions) a non-negative advantage plus an imitation term of weight 1
+(``learners.coma``'s ``guided_*`` fields).
 With the original update the critic over-rates the overridden action, the advised action's
 counterfactual advantage is mostly negative and the student's own network learns *against* the
 advice (docs/learning-from-advice.md); ``ComaConfig()`` restores it."""
+
+TRANSFER_COMA = ComaConfig(guided_imitation=1.0, guided_imitation_until="greedy")
+"""A COMA student advised by a teacher of another env (``eaa transfer``): guided steps keep their
+signed counterfactual advantage, and the imitation term stops where the network's greedy action
+already is the guided one. The source teacher's paths can be wrong in the target: there the
+critic's negative advantage is evidence, not bias, and a student that keeps imitating them learns
+the target's own skills (digging) more slowly (docs/learning-from-advice.md)."""
 
 BUDGET_PER_AGENT: frozenset[str] = frozenset({"hfo"})
 """Env families whose budget is per agent (the original HFO ran one teacher process per agent,

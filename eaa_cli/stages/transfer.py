@@ -47,10 +47,10 @@ from eaa_cli.errors import ConfigError, is_int
 from eaa_cli.learners.coma import ComaConfig, id_document
 from eaa_cli.seeding import single_threaded
 from eaa_cli.stages.advise import (
-    ADVISED_COMA,
     MODEL_FILE,
     STUDENT_FILE,
     STUDENT_INFO_FILE,
+    TRANSFER_COMA,
     AdviseConfig,
     AdviseProgress,
     RunPlan,
@@ -140,8 +140,8 @@ class TransferConfig:
     1.0 = never decay"""
     seed: int = 0
     """the one seed every random draw derives from"""
-    coma: ComaConfig = ADVISED_COMA
-    """the student's COMA hyperparameters (``advise.ADVISED_COMA``: the original's values plus
+    coma: ComaConfig = TRANSFER_COMA
+    """the student's COMA hyperparameters (``advise.TRANSFER_COMA``: the original's values plus
     the imitation term on guided steps; scratch and NN students have none)"""
 
     def __post_init__(self) -> None:
