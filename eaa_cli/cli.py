@@ -1848,9 +1848,18 @@ def _plot_figure(
     out: Path,
     force: bool,
     as_json: bool,
+    results: Path | None = None,
 ) -> None:
-    from eaa_cli.stages.figures import export_figure, plot_figure
+    from eaa_cli.stages.figures import draw_from_results, export_figure, plot_figure
 
+    if results is not None:  # the committed figure data alone: no store, no runs
+        written = draw_from_results(figure, results, out, pipeline=pipeline, scale=scale)
+        if as_json:
+            _print_json({"figure": figure, "scale": scale, "files": [str(p) for p in written]})
+            return
+        for path in written:
+            console.print(f"wrote {path}", highlight=False)
+        return
     store = _store(ctx)
     manifest = plot_figure(
         figure, store, pipeline=pipeline, scale=scale, force=force, command=["eaa", *sys.argv[1:]]
@@ -1882,7 +1891,17 @@ PipelineOpt = Annotated[
     ),
 ]
 FigOutOpt = Annotated[
-    Path, typer.Option("--out", help="Directory for FIGURE-SCALE.png/.pdf/.csv copies.")
+    Path,
+    typer.Option("--out", help="Directory for FIGURE-SCALE.png/.pdf/.csv/.summary.json copies."),
+]
+FromOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--from",
+        file_okay=False,
+        help="Re-draw from FIGURE-SCALE.csv in this directory (e.g. results/), with no store.",
+        show_default=False,
+    ),
 ]
 
 
@@ -1894,6 +1913,7 @@ def plot_figure_cmd(
     pipeline: PipelineOpt = None,
     scale: ScaleOpt = "paper",
     out: FigOutOpt = Path("figures"),
+    results: FromOpt = None,
     force: ForceOpt = False,
     as_json: JsonOpt = False,
 ) -> None:
@@ -1901,7 +1921,7 @@ def plot_figure_cmd(
 
     Examples: eaa plot figure fig4 --scale quick ; eaa plot figure myfig --pipeline my.toml
     """
-    _plot_figure(ctx, figure, pipeline, scale, out, force, as_json)
+    _plot_figure(ctx, figure, pipeline, scale, out, force, as_json, results)
 
 
 def _figure_command(figure: str, description: str) -> Callable[..., None]:
@@ -1910,14 +1930,17 @@ def _figure_command(figure: str, description: str) -> Callable[..., None]:
         pipeline: PipelineOpt = None,
         scale: ScaleOpt = "paper",
         out: FigOutOpt = Path("figures"),
+        results: FromOpt = None,
         force: ForceOpt = False,
         as_json: JsonOpt = False,
     ) -> None:
-        _plot_figure(ctx, figure, pipeline, scale, out, force, as_json)
+        _plot_figure(ctx, figure, pipeline, scale, out, force, as_json, results)
 
     command.__doc__ = (
-        f"Draw {figure}: {description} (from stored runs; never trains).\n\n"
-        f"Examples: eaa plot {figure} --scale quick ; eaa plot {figure} --out paper-figures"
+        f"Draw {figure}: {description} (from stored runs, or from results/ with --from; never "
+        f"trains).\n\n"
+        f"Examples: eaa plot {figure} --scale quick ; eaa plot {figure} --out paper-figures ; "
+        f"eaa plot {figure} --from results --out figures"
     )
     return command
 

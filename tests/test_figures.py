@@ -19,7 +19,15 @@ from typer.testing import CliRunner
 
 from eaa_cli.cli import app
 from eaa_cli.errors import ConfigError
-from eaa_cli.stages.figures import draw_figure, figure_data, plot_figure, smooth, smooth_split
+from eaa_cli.stages.figures import (
+    draw_figure,
+    draw_from_results,
+    figure_data,
+    figure_data_from_csv,
+    plot_figure,
+    smooth,
+    smooth_split,
+)
 from eaa_cli.store import ArtifactStore
 from eaa_cli.sweep import plan, run_plan
 
@@ -128,7 +136,12 @@ def test_figure_csv_equals_the_drawn_arrays(swept, tmp_path) -> None:
     path, store = swept
     manifest = plot_figure("tinyfig", store, pipeline=path, scale="quick")
     assert manifest.kind == "figure"
-    assert sorted(manifest.outputs) == ["tinyfig.csv", "tinyfig.pdf", "tinyfig.png"]
+    assert sorted(manifest.outputs) == [
+        "tinyfig.csv",
+        "tinyfig.pdf",
+        "tinyfig.png",
+        "tinyfig.summary.json",
+    ]
     with store.file(manifest, "tinyfig.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     table: dict[tuple[str, str, str], list[tuple[float, float | None]]] = {}
@@ -244,6 +257,7 @@ def test_cli_plot_figure_writes_png_pdf_csv(swept, tmp_path) -> None:
         "tinyfig-quick.csv",
         "tinyfig-quick.pdf",
         "tinyfig-quick.png",
+        "tinyfig-quick.summary.json",
     ]
     # a pipeline of another figure: one line, no traceback
     result = runner.invoke(
@@ -269,3 +283,59 @@ def test_paper_figure_from_an_empty_store_reports_every_panel(tmp_path) -> None:
     assert "panel 'HFO 2v2, early', EAA-E: no run built yet (0/2)" in result.output
     assert "panel 'USAR 4-room, early', EAA-E: no run built yet (0/2)" in result.output
     assert [m.kind for m in store.list()] == ["figure"]
+
+
+def test_summary_holds_each_series_unsmoothed_numbers(swept) -> None:
+    path, store = swept
+    manifest = plot_figure("tinyfig", store, pipeline=path, scale="quick")
+    summary = json.loads(store.file(manifest, "tinyfig.summary.json").read_text())
+    assert [(s["panel"], s["series"]) for s in summary] == [
+        ("tiny, early", "EAA-E"),
+        ("tiny, early", "AA-E"),
+        ("median", "EAA-Median"),
+    ]
+    aa = summary[1]
+    assert set(aa) == {"panel", "env", "series", "seeds", "auc", "final", "policy_final", "early"}
+    assert aa["env"] == "usar-4room-norubble" and aa["seeds"] == 2
+    ys = [curves(store, f"quick-run-s-aa-early-s{k}")[1] for k in (0, 1)]
+    assert aa["auc"] == pytest.approx(np.mean([y.mean() for y in ys]))
+    assert aa["final"] == pytest.approx(np.mean([y[-1] for y in ys]))
+    assert aa["early"] == pytest.approx(np.mean([y[0] for y in ys]))  # 5 points: the first
+    assert summary[2]["seeds"] == 6  # EAA-Median: 3 heuristics x 2 seeds
+
+
+def test_a_figure_redraws_from_its_csv_alone(swept, tmp_path) -> None:
+    path, store = swept
+    out = tmp_path / "results"
+    args = ["--store", str(store.root), "plot", "figure", "tinyfig", "--pipeline", str(path)]
+    assert runner.invoke(app, [*args, "--scale", "quick", "--out", str(out)]).exit_code == 0
+    the_plan = plan([path], "quick", store)
+    from_store = figure_data(the_plan.figures[0], the_plan, store)
+    from_csv = figure_data_from_csv(out / "tinyfig-quick.csv", the_plan.figures[0])
+    assert [p.title for p in from_csv.panels] == [p.title for p in from_store.panels]
+    for a, b in zip(from_store.panels[:2], from_csv.panels[:2], strict=True):
+        drawn = [s for s in a.series if s.episodes is not None]
+        assert [s.label for s in drawn] == [s.label for s in b.series]
+        for s, t in zip(drawn, b.series, strict=True):
+            assert t.episodes.tolist() == s.episodes.tolist()
+            assert t.mean.tolist() == s.mean.tolist()  # repr() round-trips float64 exactly
+            assert (t.lower is None) == (s.lower is None)
+            assert t.exhaustion_episode == s.exhaustion_episode
+    # the CLI with --from needs no store: a store path that does not exist is never read
+    redrawn = tmp_path / "redrawn"
+    result = runner.invoke(
+        app,
+        ["--store", str(tmp_path / "no-store"), "plot", "figure", "tinyfig", "--pipeline"]
+        + [str(path), "--scale", "quick", "--from", str(out), "--out", str(redrawn)],
+    )
+    assert result.exit_code == 0, result.output
+    assert sorted(p.name for p in redrawn.iterdir()) == ["tinyfig-quick.pdf", "tinyfig-quick.png"]
+    assert not (tmp_path / "no-store").exists()
+    # a directory without the CSV: one line naming the file
+    with pytest.raises(ConfigError, match="tinyfig-quick.csv not found"):
+        draw_from_results("tinyfig", tmp_path, redrawn, pipeline=path, scale="quick")
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    (bad / "tinyfig-quick.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(ConfigError, match="is not a figure CSV"):
+        draw_from_results("tinyfig", bad, redrawn, pipeline=path, scale="quick")

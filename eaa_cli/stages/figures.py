@@ -4,8 +4,11 @@ Reads: a pipeline file (``pipelines/figN.toml``, :mod:`eaa_cli.sweep`) and the `
 of its cells (their ``curves.json``, hash-checked). It never trains anything: a cell whose run is
 not in the store is reported (in the figure and in the manifest's metrics), and so are panels
 whose envs or methods do not exist yet. Writes (kind ``figure``, inputs = the run ids it plots):
-``<figure>.png``, ``<figure>.pdf`` and ``<figure>.csv``, the last holding exactly the arrays that
-were drawn (one row per point: panel, series, array, index, episode, value).
+``<figure>.png``, ``<figure>.pdf``, ``<figure>.csv``, holding exactly the arrays that were drawn
+(one row per point: panel, series, array, index, episode, value), and ``<figure>.summary.json``,
+one entry per drawn series with its runs' unsmoothed numbers (:func:`summary_rows`).
+:func:`figure_data_from_csv` reads such a CSV back, so a figure re-draws from the CSV alone
+(``eaa plot FIG --from results/``).
 
 The paper's conventions (spec/usar_original.md §8): the mean over seeds with a ±1σ band (σ over
 seeds, ddof 0), both smoothed with the original's window helper (:func:`smooth`) split at the
@@ -24,6 +27,7 @@ import io
 import json
 import logging
 import os
+import tempfile
 import textwrap
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -50,11 +54,14 @@ __all__ = [
     "draw_figure",
     "plot_figure",
     "export_figure",
+    "summary_rows",
+    "figure_data_from_csv",
+    "draw_from_results",
 ]
 
 logger = logging.getLogger(__name__)
 
-STYLE_VERSION = 2
+STYLE_VERSION = 3
 """Bumped when the drawing changes, so that figure ids change with it."""
 CSV_COLUMNS = ("panel", "series", "array", "index", "episode", "value")
 _EXHAUSTED = "budget used up (mean episode)"
@@ -420,6 +427,162 @@ def draw_figure(data: FigureData) -> Any:
     return fig
 
 
+def summary_rows(data: FigureData, store: ArtifactStore) -> list[dict[str, Any]]:
+    """One entry per drawn series: its runs' unsmoothed numbers, means over the runs.
+
+    ``{"panel", "env", "series", "seeds", "auc", "final", "policy_final", "early"}``: ``env`` is
+    the env the students train in, ``seeds`` the number of runs, ``auc`` the mean deployed return
+    over the curve, ``final`` the last deployed return, ``policy_final`` the last return of the
+    network alone, ``early`` the mean deployed return over the first 10 % of the evaluation points.
+    """
+    out: list[dict[str, Any]] = []
+    for panel in data.panels:
+        for s in panel.series:
+            if not s.run_ids:
+                continue
+            envs, auc, final, policy, early = set(), [], [], [], []
+            for run_id in s.run_ids:
+                manifest = store.resolve(run_id, kind="run")
+                envs.add(str(manifest.config.get("target_env") or manifest.config.get("env")))
+                points = json.loads(store.file(manifest, CURVES_FILE).read_text())["points"]
+                deployed = [float(p["deployed_return"]) for p in points]
+                auc.append(float(np.mean(deployed)))
+                final.append(deployed[-1])
+                policy.append(float(points[-1]["policy_return"]))
+                early.append(float(np.mean(deployed[: max(1, len(deployed) // 10)])))
+            out.append(
+                {
+                    "panel": panel.title,
+                    "env": ", ".join(sorted(envs)),
+                    "series": s.label,
+                    "seeds": len(s.run_ids),
+                    "auc": float(np.mean(auc)),
+                    "final": float(np.mean(final)),
+                    "policy_final": float(np.mean(policy)),
+                    "early": float(np.mean(early)),
+                }
+            )
+    return out
+
+
+def figure_data_from_csv(path: str | os.PathLike, fig: FigurePlan) -> FigureData:
+    """The :class:`FigureData` of a figure CSV that :func:`plot_figure` wrote (``fig`` gives the
+    layout: title, columns, axis labels, panel order).
+
+    Raises
+    ------
+    ConfigError
+        The file is not such a CSV (its header is not :data:`CSV_COLUMNS`).
+    """
+    with open(path, newline="") as f:
+        reader = csv.reader(f)
+        header = tuple(next(reader, ()))
+        if header != CSV_COLUMNS:
+            raise ConfigError(
+                f"{path} is not a figure CSV (header {','.join(header) or 'empty'}; want "
+                f"{','.join(CSV_COLUMNS)}); pass the <figure>-<scale>.csv that eaa plot wrote"
+            )
+        arrays: dict[tuple[str, str], dict[str, list[tuple[float, float | None]]]] = {}
+        for panel, series, array, _, x, y in reader:
+            arrays.setdefault((panel, series), {}).setdefault(array, []).append(
+                (float(x), None if y == "" else float(y))
+            )
+    settings = {**_DEFAULTS, **fig.settings}
+    panels = []
+    for panel in fig.panels:
+        labels = [k[1] for k in arrays if k[0] == panel.title]
+        series = []
+        for label in labels:
+            a = arrays[(panel.title, label)]
+            if "mean" not in a:
+                continue
+            x = np.asarray([p[0] for p in a["mean"]], dtype=np.float64)
+
+            def values(name: str, a: dict = a) -> NDArray[np.float64] | None:
+                if name not in a:
+                    return None
+                return np.asarray([p[1] for p in a[name]], dtype=np.float64)
+
+            exhausted = a.get("budget_exhaustion")
+            series.append(
+                SeriesData(
+                    label=label,
+                    episodes=x,
+                    mean=values("mean"),
+                    lower=values("lower"),
+                    upper=values("upper"),
+                    exhaustion_episode=exhausted[0][0] if exhausted else None,
+                    run_ids=(),
+                    n_runs=0,
+                    n_expected=0,
+                )
+            )
+        missing = None if series else "no series in the CSV"
+        panels.append(PanelData(panel.title, tuple(series), missing=missing))
+    y_label = settings["y_label"] or (
+        "return, deployed student (greedy)"
+        if settings["curve"] == "deployed"
+        else "return, policy (greedy)"
+    )
+    return FigureData(
+        id=fig.id,
+        scale=fig.scale,
+        title=str(settings["title"]),
+        columns=int(settings["columns"]),
+        x_label=str(settings["x_label"]),
+        y_label=str(y_label),
+        panels=tuple(panels),
+    )
+
+
+def draw_from_results(
+    figure: str,
+    results_dir: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    *,
+    pipeline: str | os.PathLike | None = None,
+    scale: str = "paper",
+) -> list[Path]:
+    """Re-draw ``figure`` from ``results_dir/<figure>-<scale>.csv`` alone (no store, no runs)
+    into ``out_dir/<figure>-<scale>.png`` and ``.pdf``; the layout comes from its pipeline file.
+
+    Raises
+    ------
+    ConfigError
+        The CSV is missing or not a figure CSV, or the pipeline declares another figure.
+    """
+    source = Path(results_dir) / f"{figure}-{scale}.csv"
+    if not source.is_file():
+        raise ConfigError(
+            f"{source} not found; pass the directory that holds {figure}-{scale}.csv (e.g. "
+            f"results/), or draw from the store without --from"
+        )
+    path = resolve_pipeline(pipeline if pipeline is not None else figure)
+    pipe = load_pipeline(path)
+    if pipe.id != figure:
+        raise ConfigError(f"{path} declares figure {pipe.id!r}, not {figure!r}")
+    with tempfile.TemporaryDirectory() as empty:  # the layout only: a store with no runs
+        fig_plan = plan([pipe], scale, ArtifactStore(Path(empty) / "store")).figures[0]
+    data = figure_data_from_csv(source, fig_plan)
+    import matplotlib.pyplot as plt
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    fig = draw_figure(data)
+    written = []
+    for ext, meta in (
+        ("png", {"Software": None}),
+        ("pdf", {"Creator": None, "Producer": None, "CreationDate": None}),
+    ):
+        target = out / f"{figure}-{scale}.{ext}"
+        tmp = target.with_name(f".{target.name}.tmp")
+        fig.savefig(tmp, format=ext, metadata=meta, **({"dpi": 110} if ext == "png" else {}))
+        os.replace(tmp, target)
+        written.append(target)
+    plt.close(fig)
+    return written
+
+
 def _csv_text(data: FigureData) -> str:
     buf = io.StringIO()
     writer = csv.writer(buf, lineterminator="\n")
@@ -513,6 +676,9 @@ def plot_figure(
             )
             plt.close(fig)
             (build.dir / f"{figure}.csv").write_text(_csv_text(data))
+            (build.dir / f"{figure}.summary.json").write_text(
+                json.dumps(summary_rows(data, store), indent=1) + "\n"
+            )
             n_series = sum(len(p.series) for p in data.panels)
             build.metrics = {
                 "n_panels": len(data.panels),
@@ -536,12 +702,13 @@ def plot_figure(
 def export_figure(
     manifest: Manifest, store: ArtifactStore, out_dir: str | os.PathLike
 ) -> list[Path]:
-    """Copy a figure artefact's PNG, PDF and CSV to ``out_dir`` as ``<figure>-<scale>.<ext>``."""
+    """Copy a figure artefact's PNG, PDF, CSV and summary to ``out_dir`` as
+    ``<figure>-<scale>.<ext>``."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     figure, scale = manifest.config["figure"], manifest.config["scale"]
     written = []
-    for ext in ("png", "pdf", "csv"):
+    for ext in ("png", "pdf", "csv", "summary.json"):
         source = store.file(manifest, f"{figure}.{ext}")
         target = out / f"{figure}-{scale}.{ext}"
         tmp = target.with_name(f".{target.name}.tmp")
