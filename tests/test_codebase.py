@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import ast
 import re
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -103,3 +105,22 @@ def test_package_root_exports_resolve() -> None:
         assert getattr(eaa_cli, name) is not None, name
     with pytest.raises(AttributeError, match="has no attribute 'nope'"):
         eaa_cli.nope  # noqa: B018
+
+
+def test_the_cli_and_a_numpy_rollout_never_import_torch() -> None:
+    """`eaa --help` and an env rollout are pure numpy: importing torch (≈ 1 s) is left to the
+    stages that train or load networks."""
+    code = (
+        "import sys\n"
+        "from typer.testing import CliRunner\n"
+        "from eaa_cli.cli import app\n"
+        "from eaa_cli.envs import make\n"
+        "assert CliRunner().invoke(app, ['--help']).exit_code == 0\n"
+        "env = make('usar-4room')\n"
+        "obs, masks = env.reset_arrays(0)\n"
+        "import numpy as np\n"
+        "env.step_arrays(np.array([masks[0].argmax(), masks[1].argmax()]))\n"
+        "print('torch' in sys.modules)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False", out.stderr
