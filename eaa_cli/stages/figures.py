@@ -268,8 +268,15 @@ def figure_data(fig: FigurePlan, plan_: Plan, store: ArtifactStore) -> FigureDat
             panels.append(PanelData(panel.title, tuple(drawn), missing=reasons[0]))
         else:
             panels.append(PanelData(panel.title, tuple(drawn)))
+    return _figure(fig, settings, panels)
+
+
+def _figure(fig: FigurePlan, settings: dict[str, Any], panels: list[PanelData]) -> FigureData:
+    """The :class:`FigureData` of ``panels`` with ``fig``'s resolved ``settings``."""
     y_label = settings["y_label"] or (
-        "return, deployed student (greedy)" if curve == "deployed" else "return, policy (greedy)"
+        "return, deployed student (greedy)"
+        if settings["curve"] == "deployed"
+        else "return, policy (greedy)"
     )
     return FigureData(
         id=fig.id,
@@ -519,20 +526,7 @@ def figure_data_from_csv(path: str | os.PathLike, fig: FigurePlan) -> FigureData
             )
         missing = None if series else "no series in the CSV"
         panels.append(PanelData(panel.title, tuple(series), missing=missing))
-    y_label = settings["y_label"] or (
-        "return, deployed student (greedy)"
-        if settings["curve"] == "deployed"
-        else "return, policy (greedy)"
-    )
-    return FigureData(
-        id=fig.id,
-        scale=fig.scale,
-        title=str(settings["title"]),
-        columns=int(settings["columns"]),
-        x_label=str(settings["x_label"]),
-        y_label=str(y_label),
-        panels=tuple(panels),
-    )
+    return _figure(fig, settings, panels)
 
 
 def draw_from_results(
