@@ -58,7 +58,6 @@ __all__ = [
     "OWN",
     "ADVICE",
     "REUSE",
-    "SOURCE_NAMES",
     "StudentConfig",
     "Student",
     "EpisodeResult",
@@ -75,8 +74,8 @@ EventLog = Callable[[Any, int], None]
 OWN, ADVICE, REUSE = 0, 1, 2
 """Who decided an executed action (the ``sources`` a learner's recorder gets per step): the
 student's own policy, fresh teacher advice, or reuse of what the student stored (its internal
-model, or a memory baseline's advice memory)."""
-SOURCE_NAMES: tuple[str, ...] = ("own", "advice", "reuse")
+model, or a memory baseline's advice memory); their names in a learner's statistics are
+``learners.coma.SOURCES``."""
 
 
 @dataclass(frozen=True)
