@@ -151,7 +151,8 @@ class ComaConfig:
     guided_imitation: float = 0.0
     """weight λ of an imitation term ``−λ·log π(u)`` on GUIDED steps, those whose executed action
     came from the teacher's advice or the student's internal model (0 = the original: such steps
-    enter only the policy gradient). Advised students use :data:`ADVISED_COMA`."""
+    enter only the policy gradient). Students of ``eaa advise`` / ``eaa transfer`` use
+    ``stages.advise.ADVISED_COMA`` / ``TRANSFER_COMA``."""
     guided_imitation_of: Literal["advice+reuse", "advice"] = "advice+reuse"
     """which guided steps the imitation term covers: advice and internal-model reuse, or fresh
     teacher advice only (reused steps then get only the policy gradient)"""
@@ -213,8 +214,8 @@ GUIDED_DEFAULTS: dict[str, Any] = {
 
 def id_document(doc: dict[str, Any]) -> dict[str, Any]:
     """``doc`` (a stage config's ``asdict``) with its ``coma`` section's guided-step fields
-    dropped where they have the original's values, so the ids of runs without guided steps
-    (teachers, scratch students) are those of the code before the fields existed."""
+    dropped where they have the original's values, so the ids of artefacts trained with the
+    original update (teachers) are those of the code before the fields existed."""
     coma = doc.get("coma")
     if isinstance(coma, dict):
         for name, value in GUIDED_DEFAULTS.items():
