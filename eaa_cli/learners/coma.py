@@ -556,9 +556,10 @@ def _policy_gradient(
     (or ``max(A, 0)`` with ``nonnegative``) plus ``imitation``, so the loss gains the imitation
     term ``−imitation·mean_rows guided·log π(u)``. The imitation applies to the ``imitate`` rows
     (default: all guided rows) and, with ``imitate_until_greedy``, only to those whose action is
-    not the greedy one of ``logits`` (over the available actions). Rows
-    whose executed action is unavailable contribute 0 to the loss and to the gradient. Also
-    returns the rows' ``advantage``, ``weight`` and ``pi_taken`` (for the learner's statistics).
+    not the greedy one of ``logits`` (over the available actions). Rows whose executed action is
+    unavailable contribute 0 to the loss and to the gradient. Also returns the rows' ``advantage``,
+    ``weight``, ``pi_taken`` and ``agree`` (the executed action is the greedy one), for the
+    learner's statistics.
     """
     n_rows = logits.shape[0]
     rows = np.arange(n_rows)
@@ -571,12 +572,13 @@ def _policy_gradient(
     valid = avail[rows, actions]
     pi_taken = np.where(valid, pi[rows, actions], 1.0)
     advantage = q[rows, actions] - (q * pi).sum(axis=1)
+    agree = np.where(avail, logits, -np.inf).argmax(axis=1) == actions
     weight = advantage
     if guided is not None and (imitation or nonnegative):
         guided_weight = np.maximum(advantage, 0.0) if nonnegative else advantage
         imitate = guided if imitate is None else imitate
         if imitate_until_greedy:
-            imitate = imitate & (np.where(avail, logits, -np.inf).argmax(axis=1) != actions)
+            imitate = imitate & ~agree
         weight = np.where(guided, guided_weight, advantage) + np.where(
             imitate, np.float32(imitation), np.float32(0.0)
         )
@@ -588,7 +590,12 @@ def _policy_gradient(
     d_masked[rows, actions] += c / masked_taken
     d_soft = (1.0 - epsilon) * d_masked
     d_logits = soft * (d_soft - (d_soft * soft).sum(axis=1, keepdims=True))
-    parts = {"advantage": advantage, "weight": weight, "pi_taken": np.where(valid, pi_taken, 0.0)}
+    parts = {
+        "advantage": advantage,
+        "weight": weight,
+        "pi_taken": np.where(valid, pi_taken, 0.0),
+        "agree": agree,
+    }
     return loss, d_logits.astype(np.float32, copy=False), parts
 
 
@@ -1016,7 +1023,11 @@ class ComaLearner:
             batch.epsilon,
             sources > 0,
             imitation=cfg.guided_imitation,
-            imitate=sources == 1 if cfg.guided_imitation_of == "advice" else sources > 0,
+            imitate=(
+                sources == SOURCES.index("advice")
+                if cfg.guided_imitation_of == "advice"
+                else sources > 0
+            ),
             imitate_until_greedy=cfg.guided_imitation_until == "greedy",
             nonnegative=cfg.guided_advantage == "nonnegative",
         )
@@ -1026,7 +1037,6 @@ class ComaLearner:
             d_logits.reshape(n_steps, n_agents, n_actions),
             self._actor.grads,
         )
-        agree = np.where(avail, flat_logits, -np.inf).argmax(axis=1) == u
         return {
             "critic_loss": float(np.mean(td_error * td_error)),
             "actor_loss": actor_loss,
@@ -1038,7 +1048,7 @@ class ComaLearner:
                 # |w|·(1 − π(u)): the size of the row's gradient on its logits (up to the ε-mix)
                 grad=np.abs(parts["weight"]) * (1.0 - parts["pi_taken"]),
                 pi_taken=parts["pi_taken"],
-                agree=agree,
+                agree=parts["agree"],
                 td_sq=td_error * td_error,
             ),
         }
