@@ -17,11 +17,11 @@ SCALE ?= paper
 JOBS ?= $(shell nproc 2>/dev/null || echo 1)
 FIGURES := fig4 fig5 fig6 fig7
 
-.PHONY: install test test-all typecheck lint format bench demo help reproduce-figures \
+.PHONY: install test test-all test-min test-ray typecheck lint format bench demo help reproduce-figures \
 	figure-4 figure-5 figure-6 figure-7
 
 help:
-	@echo "make demo | test | test-all | typecheck | lint | format | bench | install"
+	@echo "make demo | test | test-all | test-min | test-ray | typecheck | lint | format | bench | install"
 	@echo "make reproduce-figures | figure-4 ... figure-7  [SCALE=paper|quick JOBS=n]"
 
 $(STAMP): pyproject.toml
@@ -43,6 +43,26 @@ test: $(NATIVE) typecheck
 
 test-all: $(NATIVE)
 	$(BIN)/pytest -q -m ""
+
+# The suite on the declared minimum versions: every dependency of pyproject.toml (and of the dev
+# extra) pinned to its floor, in a venv of its own. Torch is the Makefile's TORCH_SPEC, which is
+# also torch's floor (the oldest CPU build we can install).
+MIN_VENV ?= .venv-min
+test-min:
+	$(PYTHON) -m venv $(MIN_VENV)
+	$(MIN_VENV)/bin/pip install -q --upgrade pip packaging
+	$(MIN_VENV)/bin/pip install -q "$(TORCH_SPEC)"
+	$(MIN_VENV)/bin/python .ci/min_constraints.py dev > $(MIN_VENV)/constraints.txt
+	$(MIN_VENV)/bin/pip install -q -c $(MIN_VENV)/constraints.txt -e ".[dev]"
+	$(MIN_VENV)/bin/python .ci/min_constraints.py --check
+	$(MIN_VENV)/bin/pytest -q -p no:cacheprovider
+
+# The Ray executor on a local Ray instance: a tiny sweep built with Ray gives the ids and bytes the
+# local pool gives (tests named *ray*). Skips, saying so, only when Ray cannot be installed here.
+test-ray: $(NATIVE)
+	@if $(BIN)/pip install -q -e ".[ray]"; then \
+		$(BIN)/pytest -q -m "" -k ray tests/test_sweep.py tests/test_ltt.py; \
+	else echo "test-ray: skipped, Ray cannot be installed on this machine"; fi
 
 # mypy, strict, over eaa_cli (the configuration is [tool.mypy] in pyproject.toml)
 typecheck: $(STAMP)

@@ -335,3 +335,25 @@ def test_every_third_party_import_is_declared() -> None:
             dist = _DISTRIBUTIONS.get(top, top).lower()
             where = required | (extras if top in _OPTIONAL else set())  # tomli: Python < 3.11
             assert dist in where, f"{path.relative_to(PKG)} imports {top}, which is not declared"
+
+
+def test_every_dependency_has_a_floor_that_ci_installs() -> None:
+    """Every requirement names a minimum version (`.ci/min_constraints.py` pins it and `make
+    test-min` runs the suite on it), and torch's floor is the build the Makefile installs."""
+    try:
+        import tomllib
+    except ImportError:  # Python 3.10
+        import tomli as tomllib  # type: ignore[no-redef]
+
+    project = tomllib.loads((PKG.parent / "pyproject.toml").read_text())["project"]
+    specs = list(project["dependencies"])
+    for extra in project["optional-dependencies"].values():
+        specs += extra
+    for spec in specs:
+        requirement = spec.split(";", 1)[0]
+        assert re.search(r"(>=|==)\s*\d", requirement), f"{spec!r} has no minimum version"
+    makefile = (PKG.parent / "Makefile").read_text()
+    torch_spec = re.search(r"^TORCH_SPEC \?= torch==([\d.]+)$", makefile, re.M)
+    assert torch_spec is not None, "the Makefile pins torch in TORCH_SPEC"
+    floor = next(s for s in project["dependencies"] if s.startswith("torch"))
+    assert floor == f"torch>={torch_spec.group(1).removesuffix('.0')}", (floor, torch_spec[1])

@@ -340,7 +340,8 @@ def test_a_forged_pickle_is_refused_even_with_a_forged_manifest(distilled, tmp_p
             if payload == "call":
                 return (Path.write_text, (marker, "x"))
             # a numpy object scalar: its bytes would be read as a pointer
-            return (np._core.multiarray.scalar, (np.dtype(object), b"\0" * 8))
+            multiarray = np._core.multiarray if hasattr(np, "_core") else np.core.multiarray
+            return (multiarray.scalar, (np.dtype(object), b"\0" * 8))
 
     data = pickle.dumps({"medic": Evil()})
     (victim.path(manifest) / "tree.pkl").write_bytes(data)
