@@ -73,10 +73,6 @@ def test_boolean_flags_show_as_flags_in_every_help(cli) -> None:
     for path in paths(typer.main.get_command(app), []):
         done = cli(*path, "--help", env={"COLUMNS": "200"})
         assert done.exit_code == 0, path
-        typers_own = ("--help", "--install-completion", "--show-completion")
-        flags = [
-            ln
-            for ln in done.output.splitlines()
-            if "<bool>" in ln and not any(o in ln for o in typers_own)
-        ]
+        # ours and typer's own (--help, --install-completion, --show-completion)
+        flags = [ln for ln in done.output.splitlines() if "<bool>" in ln]
         assert flags == [], (path, flags)

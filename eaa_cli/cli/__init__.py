@@ -24,6 +24,7 @@ from typing import Annotated, Any, ParamSpec, TypeVar
 
 import typer
 from rich.logging import RichHandler
+from typer.core import TyperCommand, TyperGroup
 
 from eaa_cli import __version__
 from eaa_cli.cli import (
@@ -84,32 +85,68 @@ def _version(value: bool) -> None:
         raise typer.Exit()
 
 
+def _as_flags(params: list[Any]) -> list[Any]:
+    """Boolean flags without a metavar get an empty one, so help lists them as flags (typer
+    shows ``<bool>`` for its own ``--help`` and completion options otherwise)."""
+    for param in params:
+        if getattr(param, "is_flag", False) and param.metavar is None:
+            param.metavar = ""
+    return params
+
+
+class FlagHelpCommand(TyperCommand):
+    """A command whose boolean options, ``--help`` included, are listed as flags."""
+
+    def get_params(self, ctx: Any) -> list[Any]:
+        return _as_flags(super().get_params(ctx))
+
+
+class FlagHelpGroup(TyperGroup):
+    """A command group whose boolean options (``--help``, completion) are listed as flags."""
+
+    def get_params(self, ctx: Any) -> list[Any]:
+        return _as_flags(super().get_params(ctx))
+
+
 app = typer.Typer(
+    cls=FlagHelpGroup,
     name="eaa",
     no_args_is_help=True,
     rich_markup_mode="rich",
     pretty_exceptions_show_locals=False,
     help="Explainable Action Advising: train teachers, distill them, advise students, plot.",
 )
-artifacts_app = typer.Typer(no_args_is_help=True, help="Inspect and manage the artefact store.")
-logs_app = typer.Typer(
-    no_args_is_help=True, help="Read the event logs (events.mcap) of stored runs."
+artifacts_app = typer.Typer(
+    cls=FlagHelpGroup, no_args_is_help=True, help="Inspect and manage the artefact store."
 )
-envs_app = typer.Typer(no_args_is_help=True, help="The registered environments.")
+logs_app = typer.Typer(
+    cls=FlagHelpGroup,
+    no_args_is_help=True,
+    help="Read the event logs (events.mcap) of stored runs.",
+)
+envs_app = typer.Typer(cls=FlagHelpGroup, no_args_is_help=True, help="The registered environments.")
 config_app = typer.Typer(
-    no_args_is_help=True, help="Stage configs: the keys that --set and --config accept."
+    cls=FlagHelpGroup,
+    no_args_is_help=True,
+    help="Stage configs: the keys that --set and --config accept.",
 )
 curves_app = typer.Typer(
-    no_args_is_help=True, help="Export the evaluation curves of stored runs (CSV, TensorBoard)."
+    cls=FlagHelpGroup,
+    no_args_is_help=True,
+    help="Export the evaluation curves of stored runs (CSV, TensorBoard).",
 )
 app.add_typer(artifacts_app, name="artifacts")
 app.add_typer(logs_app, name="logs")
 app.add_typer(curves_app, name="curves")
 app.add_typer(config_app, name="config")
 app.add_typer(envs_app, name="envs")
-plot_app = typer.Typer(no_args_is_help=True, help="Draw figures from stored runs.")
+plot_app = typer.Typer(
+    cls=FlagHelpGroup, no_args_is_help=True, help="Draw figures from stored runs."
+)
 app.add_typer(plot_app, name="plot")
-trees_app = typer.Typer(no_args_is_help=True, help="Inspect distilled decision trees.")
+trees_app = typer.Typer(
+    cls=FlagHelpGroup, no_args_is_help=True, help="Inspect distilled decision trees."
+)
 app.add_typer(trees_app, name="trees")
 
 
@@ -154,6 +191,7 @@ _COMMANDS: list[tuple[typer.Typer, str, Callable[..., None]]] = [
     (app, "train-teacher", teachers.train_teacher_cmd),
     (app, "evaluate", teachers.evaluate_cmd),
     (app, "import-legacy-teacher", teachers.import_legacy_cmd),
+    (app, "import-teacher", teachers.import_teacher_cmd),
     (app, "distill", teachers.distill_cmd),
     (app, "advise", students.advise_cmd),
     (app, "transfer", students.transfer_cmd),
@@ -179,7 +217,7 @@ _COMMANDS += [
     for figure, description in PAPER_FIGURES.items()
 ]
 for group, name, command in _COMMANDS:
-    group.command(name)(_user_errors(command))
+    group.command(name, cls=FlagHelpCommand)(_user_errors(command))
 
 
 def _terminate(signum: int, frame: Any) -> None:

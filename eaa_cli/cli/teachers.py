@@ -1,4 +1,5 @@
-"""The teacher stages: ``train-teacher``, ``evaluate``, ``import-legacy-teacher`` and ``distill``.
+"""The teacher stages: ``train-teacher``, ``evaluate``, ``import-legacy-teacher``,
+``import-teacher`` and ``distill``.
 
 Each command builds its stage's config, calls the stage (:mod:`eaa_cli.stages`) under a progress
 bar and renders the new artefact's manifest. Reads and writes the artefact store of ``--store``.
@@ -37,7 +38,14 @@ if TYPE_CHECKING:
     from eaa_cli.stages.train_teacher import TrainProgress
     from eaa_cli.store import Manifest
 
-__all__ = ["TreeInputs", "train_teacher_cmd", "evaluate_cmd", "import_legacy_cmd", "distill_cmd"]
+__all__ = [
+    "TreeInputs",
+    "train_teacher_cmd",
+    "evaluate_cmd",
+    "import_legacy_cmd",
+    "import_teacher_cmd",
+    "distill_cmd",
+]
 
 
 def _env_settings(pairs: list[str]) -> dict[str, object]:
@@ -232,6 +240,37 @@ def import_legacy_cmd(
         config, store, name=name, force=force, command=["eaa", *sys.argv[1:]]
     )
     render_manifest_summary(manifest, store, as_json, title="legacy teacher")
+
+
+# --- import-teacher -------------------------------------------------------------------------------
+def import_teacher_cmd(
+    ctx: typer.Context,
+    policy: Annotated[
+        Path,
+        typer.Argument(
+            exists=True,
+            dir_okay=False,
+            help="A torch.export program (torch.export.save), e.g. policy.pt2.",
+        ),
+    ],
+    env: Annotated[str, typer.Option("--env", help="Env the policy acts in.")],
+    name: NameOpt = None,
+    eval_episodes: Annotated[int, typer.Option("--eval-episodes", min=1)] = 300,
+    seed: Annotated[int, typer.Option("--seed", min=0, help="Seed of the evaluation.")] = 0,
+    force: ForceOpt = False,
+    as_json: JsonOpt = False,
+) -> None:
+    """Store a policy trained anywhere as a teacher artefact (distil, evaluate, advise with it).
+
+    The program maps (n_agents, obs_dim) float32 observations to (n_agents, n_actions) logits.
+    Example: eaa import-teacher policy.pt2 --env usar-4room --name my-teacher
+    """
+    from eaa_cli.stages.import_teacher import ImportTeacherConfig, import_teacher
+
+    config = ImportTeacherConfig(policy=policy, env=env, eval_episodes=eval_episodes, seed=seed)
+    store = open_store(ctx)
+    manifest = import_teacher(config, store, name=name, force=force, command=["eaa", *sys.argv[1:]])
+    render_manifest_summary(manifest, store, as_json, title="imported teacher")
 
 
 # --- distill --------------------------------------------------------------------------------------

@@ -55,6 +55,9 @@ class EnvSpec:
     vector_entry_point: str | Callable[..., Any] | None = None
     """vectorised core, or a ``"module:attr"`` string for it; called as
     ``vector_entry_point(config, n_games)``; None = the env has none"""
+    learner: str = ""
+    """the learner its teachers and students use ("coma", "ppo", "sarsa"); "" = its family's
+    (usar → coma, pacman → ppo, hfo → sarsa). An env of a new family names one here."""
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "kwargs", MappingProxyType(dict(self.kwargs)))
@@ -118,7 +121,12 @@ def _config(env_spec: EnvSpec, overrides: dict[str, Any]) -> Any:
             raise ConfigError(
                 f"unknown option {name!r} for env {env_spec.id!r}.{hint} Valid: {', '.join(valid)}"
             )
-    return env_spec.config_cls(**{**env_spec.kwargs, **overrides})
+    try:
+        return env_spec.config_cls(**{**env_spec.kwargs, **overrides})
+    except ConfigError:
+        raise
+    except (ValueError, TypeError) as exc:  # a plug-in's config that validates with ValueError
+        raise ConfigError(f"env {env_spec.id!r}: {exc}") from None
 
 
 def make_vec(env_id: str, n_games: int, **overrides: Any) -> Any:

@@ -23,6 +23,8 @@ import torch
 from eaa_cli.envs import make, spec
 from eaa_cli.errors import ConfigError
 from eaa_cli.learners.coma import ComaConfig, ComaLearner
+from eaa_cli.learners.exported import LEARNER_NAME as EXPORTED
+from eaa_cli.learners.exported import ExportedPolicy
 from eaa_cli.learners.ppo import PPOConfig, PPOLearner
 from eaa_cli.learners.sarsa import SarsaConfig, SarsaLearner
 from eaa_cli.store import ArtifactStore, Manifest
@@ -37,10 +39,16 @@ __all__ = [
     "load_teacher",
     "learner_from_info",
     "make_learner",
+    "env_info",
+    "POLICY_FILE",
+    "INFO_FILE",
+    "EXPORTED_POLICY_FILE",
 ]
 
 POLICY_FILE = "policy.pt"
 INFO_FILE = "teacher.json"
+EXPORTED_POLICY_FILE = "policy.pt2"
+"""an imported teacher's ``torch.export`` program (``eaa import-teacher``), in place of policy.pt"""
 
 DEFAULT_LEARNERS: dict[str, str] = {"usar": "coma", "pacman": "ppo", "hfo": "sarsa"}
 """The learner each env family is trained with (DESIGN.md §7)."""
@@ -50,14 +58,22 @@ LEARNER_CONFIGS: dict[str, type] = {"coma": ComaConfig, "ppo": PPOConfig, "sarsa
 
 
 def default_learner(env_id: str) -> str:
-    """The learner an env is trained with unless one is named (by its family)."""
-    family = spec(env_id).family
-    if family not in DEFAULT_LEARNERS:
+    """The learner an env's teachers and students use unless one is named: the env's own
+    (``EnvSpec.learner``), else its family's (:data:`DEFAULT_LEARNERS`)."""
+    env_spec = spec(env_id)
+    if env_spec.learner:
+        if env_spec.learner not in LEARNER_CONFIGS:
+            raise ConfigError(
+                f"env {env_id!r} is registered with learner {env_spec.learner!r}; "
+                f"EnvSpec(learner=...) must be one of {', '.join(LEARNER_CONFIGS)}"
+            )
+        return env_spec.learner
+    if env_spec.family not in DEFAULT_LEARNERS:
         raise ConfigError(
-            f"env {env_id!r} (family {family!r}) has no default learner; pass one of "
-            f"{', '.join(LEARNER_CONFIGS)}"
+            f"env {env_id!r} (family {env_spec.family!r}) has no default learner; pass one of "
+            f"{', '.join(LEARNER_CONFIGS)}, or register it with EnvSpec(learner=...)"
         )
-    return DEFAULT_LEARNERS[family]
+    return DEFAULT_LEARNERS[env_spec.family]
 
 
 def learner_name(config: Any) -> str:
@@ -73,7 +89,8 @@ class LoadedTeacher:
     """A teacher read back from the store: its learner (weights loaded), env id and manifest."""
 
     learner: Any
-    """a :class:`ComaLearner`, :class:`PPOLearner` or :class:`SarsaLearner`"""
+    """a :class:`ComaLearner`, :class:`PPOLearner` or :class:`SarsaLearner`, or the
+    :class:`ExportedPolicy` of an imported teacher (a step policy that does not learn)"""
     env_id: str
     env_overrides: dict[str, Any]
     manifest: Manifest
@@ -106,18 +123,21 @@ def make_learner(
 def learner_info(learner: ComaLearner | PPOLearner | SarsaLearner, env: Any) -> dict[str, Any]:
     """The description of a learner and its env that rebuilds it (see :func:`learner_from_info`)."""
     name = learner_name(learner.config)
-    info: dict[str, Any] = {
-        "learner": name,
-        name: asdict(learner.config),
+    info: dict[str, Any] = {"learner": name, name: asdict(learner.config), **env_info(env)}
+    if name == "coma":
+        info["state_dim"] = env.state_dim
+    return info
+
+
+def env_info(env: Any) -> dict[str, Any]:
+    """The sizes and names of ``env`` that a ``teacher.json`` records."""
+    return {
         "obs_dim": env.obs_dim,
         "n_actions": env.n_actions,
         "agents": list(env.possible_agents),
         "feature_names": list(env.feature_names),
         "action_names": list(env.action_names),
     }
-    if name == "coma":
-        info["state_dim"] = env.state_dim
-    return info
 
 
 def write_teacher_files(
@@ -167,9 +187,19 @@ def load_teacher(store: ArtifactStore, ref: str) -> LoadedTeacher:
     """Resolve ``ref`` to a teacher artefact, verify its payloads and load its learner."""
     manifest = store.resolve(ref, kind="teacher")
     info = json.loads(store.file(manifest, INFO_FILE).read_text())
-    policy = torch.load(store.file(manifest, POLICY_FILE), weights_only=True, map_location="cpu")
+    learner: Any
+    if info.get("learner") == EXPORTED:  # eaa import-teacher: a torch.export program
+        learner = ExportedPolicy.load(
+            store.file(manifest, EXPORTED_POLICY_FILE),
+            n_agents=len(info["agents"]),
+            obs_dim=info["obs_dim"],
+            n_actions=info["n_actions"],
+        )
+    else:
+        state = torch.load(store.file(manifest, POLICY_FILE), weights_only=True, map_location="cpu")
+        learner = learner_from_info(info, state)
     return LoadedTeacher(
-        learner=learner_from_info(info, policy),
+        learner=learner,
         env_id=info["env"],
         env_overrides=dict(info.get("env_overrides", {})),
         manifest=manifest,

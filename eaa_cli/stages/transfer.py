@@ -347,6 +347,13 @@ def transfer(
     )
     reflects = (config.uses_teacher and not config.always_accept) or config.reflect
     if config.method in ("nn-transfer", "nn-pretrain"):
+        if not hasattr(loaded.learner, "policy_state_dict"):
+            raise ConfigError(
+                f"--method {config.method} starts the student from the teacher's network, but "
+                f"teacher {loaded.manifest.id} is an imported policy "
+                f"({type(loaded.learner).__name__}) with no weights of an eaa learner; pick "
+                "another method or a teacher trained with `eaa train-teacher`"
+            )
         plan_kw["init_policy"] = loaded.learner.policy_state_dict()
     plan = RunPlan(
         stage="transfer",
