@@ -8,7 +8,7 @@ What a notebook needs is importable from here; heavy modules (torch, sklearn) lo
     tree = eaa_cli.distill(eaa_cli.DistillConfig(), teacher.id, store)
     run = eaa_cli.advise(eaa_cli.AdviseConfig(episodes=500), teacher.id, tree.id, store)
 
-The stages (``train_teacher``, ``distill``, ``advise``, ``transfer``, ``train_ltt``,
+The stages (``train_teacher``, ``import_teacher``, ``distill``, ``advise``, ``transfer``, ``train_ltt``,
 ``plot_figure``) each take a config and input ids and return the new artefact's manifest;
 ``load_pipeline``, ``plan`` and ``run_plan`` plan and build a figure's cells as ``eaa sweep`` does.
 """
@@ -36,6 +36,8 @@ _EXPORTS = {
     "distill": "eaa_cli.stages.distill",
     "load_tree": "eaa_cli.stages.distill",
     "load_teacher": "eaa_cli.stages.teachers",
+    "ImportTeacherConfig": "eaa_cli.stages.import_teacher",
+    "import_teacher": "eaa_cli.stages.import_teacher",
     "evaluate_artifact": "eaa_cli.stages.evaluate",
     "AdviseConfig": "eaa_cli.stages.advise",
     "advise": "eaa_cli.stages.advise",
