@@ -8,8 +8,9 @@ What a notebook needs is importable from here; heavy modules (torch, sklearn) lo
     tree = eaa_cli.distill(eaa_cli.DistillConfig(), teacher.id, store)
     run = eaa_cli.advise(eaa_cli.AdviseConfig(episodes=500), teacher.id, tree.id, store)
 
-The stages (``train_teacher``, ``import_teacher``, ``distill``, ``advise``, ``transfer``, ``train_ltt``,
-``plot_figure``) each take a config and input ids and return the new artefact's manifest;
+The stages (``train_teacher``, ``import_teacher``, ``distill``, ``advise``, ``transfer``,
+``train_ltt``, ``plot_figure``) each take a config and input ids and return the new artefact's
+manifest;
 ``load_pipeline``, ``plan`` and ``run_plan`` plan and build a figure's cells as ``eaa sweep`` does.
 """
 

@@ -94,7 +94,8 @@ def test_batched_decisions_equal_one_state_decisions(tree: TreeArrays) -> None:
 def test_boundary_values_go_left_as_in_the_tree(tree: TreeArrays) -> None:
     model = InternalModel(n_features=3).fit([tree.explain_one([0.5, 0.0, 0.0])])
     assert model.decide_one([0.5, 0.0, 0.0])[0] == 0  # x <= t goes left
-    assert model.decide_one([np.nextafter(np.float32(0.5), np.float32(1)), 0.0, 0.0])[0] == UNDECIDED
+    above = np.nextafter(np.float32(0.5), np.float32(1))  # float32 on every numpy
+    assert model.decide_one([above, 0.0, 0.0])[0] == UNDECIDED
 
 
 def test_json_round_trip_keeps_decisions(tree: TreeArrays) -> None:

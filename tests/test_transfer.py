@@ -304,3 +304,43 @@ def test_cli_transfer_runs_and_reports_errors(store: ArtifactStore, cli) -> None
     bad = cli(*base, "--tree", "src-tree", "--target-env", "usar-14room", store=store)
     assert bad.exit_code != 0
     assert "has 10 actions" in bad.output
+
+
+def test_legacy_eval_gives_free_advice_only_where_reflection_accepts_it(
+    store: ArtifactStore, monkeypatch
+) -> None:
+    """The original's protocol in a transfer: the teacher advises evaluation episodes for free,
+    and, as in training, is not consulted where reflection rejects its advice (a rubble room)."""
+    from eaa_cli.advising.reflection import Reflection
+    from eaa_cli.advising.teacher import Teacher
+
+    calls: list[tuple[str, int, bool]] = []
+    check, advise = Reflection.check, Teacher.advise
+
+    def spy_check(self, agent_idx, obs_row, tested_features=()):
+        verdict = check(self, agent_idx, obs_row, tested_features)
+        calls.append(("check", agent_idx, verdict is None))
+        return verdict
+
+    def spy_advise(self, agent_idx, **kw):
+        calls.append(("advise", agent_idx, kw["training"]))
+        return advise(self, agent_idx, **kw)
+
+    monkeypatch.setattr(Reflection, "check", spy_check)
+    monkeypatch.setattr(Teacher, "advise", spy_advise)
+    m = _transfer(store, heuristic="early", budget=50_000, legacy_eval=True)
+    points = json.loads(store.file(m, "curves.json").read_text())["points"]
+    assert all("legacy_return" in p for p in points)
+    free = [k for k, c in enumerate(calls) if c[0] == "advise" and not c[2]]
+    assert free, "the legacy evaluation asks the teacher"
+    for k in free:  # the check just before a free piece of advice accepted it, for that agent
+        kind, agent, accepted = calls[k - 1]
+        assert kind == "check" and agent == calls[k][1] and accepted
+    assert any(c[0] == "check" and not c[2] for c in calls), "rubble rooms are rejected"
+    # the budget pays for training advice only
+    assert m.metrics["n_advice"] == 50_000 - m.metrics["budget_left"]
+    # ids of runs without it are those from before the option existed
+    assert "legacy_eval" not in _transfer(store, heuristic="early").config
+    assert m.config["legacy_eval"] is True
+    with pytest.raises(ConfigError, match="'legacy_eval' evaluates with the teacher's advice"):
+        TransferConfig(target_env=TARGET, method="scratch", legacy_eval=True)

@@ -40,7 +40,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from eaa_cli.advising.reflection import Reflection
+from eaa_cli.advising.reflection import Reflection, Rejection
 from eaa_cli.advising.reuse import REUSE_RULES, ReuseMemory
 from eaa_cli.advising.teacher import Teacher
 from eaa_cli.errors import ConfigError, is_int
@@ -65,6 +65,7 @@ __all__ = [
     "run_training_episode",
     "run_eval_episode",
     "run_eval_games",
+    "reflect_on_teacher",
 ]
 
 logger = logging.getLogger(__name__)
@@ -440,11 +441,7 @@ def run_training_episode(
             if cfg.legacy_ask_only_before_first_tree and student.model_built:
                 continue
             if reflection is not None:
-                tested: tuple[str, ...] = ()
-                if teacher.tree is not None and x is not None:
-                    path = teacher.tree.trees[i].explain_one(x[i])
-                    tested = tuple(c.feature_name for c in path.conditions)
-                rejection = reflection.check(i, obs[i], tested)
+                rejection = reflect_on_teacher(reflection, teacher, i, obs[i], x)
                 if rejection is not None:  # not consulted: no budget, no heuristic call
                     _reject(student, i, rejection, "advice", counts, log, episode_idx, t, clock)
                     continue
@@ -655,6 +652,23 @@ def _reject(
         )
 
 
+def reflect_on_teacher(
+    reflection: Reflection,
+    teacher: Teacher,
+    agent_idx: int,
+    obs_row: NDArray[np.float32],
+    x: NDArray[np.float32] | None,
+) -> Rejection | None:
+    """Reflection's verdict on asking ``teacher`` for agent ``agent_idx`` here: the rejection, or
+    None when the advice may be taken. The features tested are those of the path the teacher's
+    tree would explain this state with (none without a tree)."""
+    tested: tuple[str, ...] = ()
+    if teacher.tree is not None and x is not None:
+        path = teacher.tree.trees[agent_idx].explain_one(x[agent_idx])
+        tested = tuple(c.feature_name for c in path.conditions)
+    return reflection.check(agent_idx, obs_row, tested)
+
+
 def run_eval_episode(
     env: Any,
     student: Student,
@@ -745,6 +759,11 @@ def run_eval_episode(
                     actions[i] = action
                     continue
             if teacher is not None and teacher.budget_of(i) > 0:  # legacy
+                if (
+                    reflection is not None
+                    and reflect_on_teacher(reflection, teacher, i, obs[i], x) is not None
+                ):
+                    continue  # rejected as in training: the teacher is not consulted
                 advice = teacher.advise(
                     i,
                     student_action=int(proposal[i]),

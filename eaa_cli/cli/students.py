@@ -102,6 +102,12 @@ class ImitationUntil(str, Enum):
 
 
 _PER_STAGE = " [default: the stage's student (advise: ADVISED_COMA; transfer: per method)]"
+LegacyEvalOpt = Annotated[
+    bool,
+    typer.Option(
+        "--legacy-eval", metavar="", help="Also evaluate with the original's mixed protocol."
+    ),
+]
 ImitationOpt = Annotated[
     float | None,
     typer.Option(
@@ -277,12 +283,7 @@ def advise_cmd(
     teacher_mode: Annotated[
         TeacherMode, typer.Option("--teacher-mode", help="network, or the tree alone.")
     ] = TeacherMode.network,
-    legacy_eval: Annotated[
-        bool,
-        typer.Option(
-            "--legacy-eval", metavar="", help="Also evaluate with the original's mixed protocol."
-        ),
-    ] = False,
+    legacy_eval: LegacyEvalOpt = False,
     train_on: Annotated[
         TrainOn,
         typer.Option(
@@ -441,6 +442,7 @@ def transfer_cmd(
             "--always-accept", metavar="", help="Take every advice (no reflection; ablation)."
         ),
     ] = False,
+    legacy_eval: LegacyEvalOpt = False,
     reflect: Annotated[
         bool,
         typer.Option(
@@ -514,6 +516,7 @@ def transfer_cmd(
         heuristic=heuristic.value,
         teacher_mode=teacher_mode.value,
         always_accept=always_accept,
+        legacy_eval=legacy_eval,
         reflect=reflect,
         reflect_reuse=reflect_reuse,
         explore_episodes=explore_episodes,

@@ -149,6 +149,9 @@ class TransferConfig:
     """training episodes between evaluations; None = max(1, episodes // 200)"""
     eval_episodes: int = 20
     """greedy episodes per evaluation point"""
+    legacy_eval: bool = False
+    """eaa / aa: also evaluate with the original's protocol (internal model, else the teacher's
+    free advice, rejected as in training, while budget remains, else an action sampled at ε = 0)"""
     reuse_decay: float | None = None
     """reuse decay γ (paper Alg. 1: reuse the internal model w.p. γ^j in target episode j; the
     deployed student follows it with the same probability); None = per method: continue
@@ -180,7 +183,7 @@ class TransferConfig:
             raise ConfigError(
                 f"'explore_episodes' must be an int >= 0; got {self.explore_episodes!r}."
             )
-        for name in ("always_accept", "reflect", "reflect_reuse"):
+        for name in ("always_accept", "reflect", "reflect_reuse", "legacy_eval"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"'{name}' must be a bool; got {getattr(self, name)!r}.")
         if self.reflect and self.method != "continue":
@@ -191,6 +194,11 @@ class TransferConfig:
         if self.always_accept and not self.uses_teacher:
             raise ConfigError(
                 f"'always_accept' needs advice (method eaa or aa); got method {self.method!r}"
+            )
+        if self.legacy_eval and not self.uses_teacher:
+            raise ConfigError(
+                f"'legacy_eval' evaluates with the teacher's advice (method eaa or aa); got method "
+                f"{self.method!r}"
             )
         self.advise_config()  # validates the shared fields
 
@@ -206,6 +214,7 @@ class TransferConfig:
             alternative_every=self.alternative_every,
             eval_every=self.eval_every,
             eval_episodes=self.eval_episodes,
+            legacy_eval=self.legacy_eval,
             teacher_mode="tree" if self.teacher_mode == "tree" else "network",
             reuse_decay=self.reuse_decay,
             seed=self.seed,
@@ -251,6 +260,8 @@ def transfer_store_config(
     shift = FeatureShift.between(source, target, source=source_env, target=config.target_env)
     settings = config.advise_config().settings(family_key(config.target_env, target))
     doc = id_document(asdict(config))
+    if not config.legacy_eval:
+        doc.pop("legacy_eval")  # the default, absent from the ids of runs before it existed
     doc.update(
         source_env=source_env,
         source_overrides=dict(source_overrides),
