@@ -309,7 +309,8 @@ def test_the_cli_and_a_numpy_rollout_never_import_torch() -> None:
 
 # import name -> distribution, for the third-party packages eaa_cli imports; optional ones by extra
 _DISTRIBUTIONS = {"sklearn": "scikit-learn", "mypyc": "mypy"}
-_OPTIONAL = {"ray", "mypyc", "setuptools", "pyarrow", "tensorboard"}  # [ray], [native], [export]
+_OPTIONAL = {"ray", "submitit", "mypyc", "setuptools", "pyarrow", "tensorboard"}
+"""imported only by optional features: [ray], [slurm], [native], [export]"""
 
 
 def test_every_third_party_import_is_declared() -> None:

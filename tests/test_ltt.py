@@ -209,7 +209,9 @@ def test_map_ordered_serial_keeps_order_and_raises_and_checks_its_arguments() ->
     assert out == [2, 3, 1] and seen == [0, 1, 2]
     with pytest.raises(ValueError, match="invalid literal"):
         map_ordered(int, ["1", "x"], jobs=1)
-    with pytest.raises(ConfigError, match="'executor' must be one of local, ray; got 'dask'."):
+    with pytest.raises(
+        ConfigError, match="'executor' must be one of local, ray, slurm; got 'dask'."
+    ):
         map_ordered(abs, [1], executor="dask")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="'jobs' must be an int >= 1; got 0."):
         map_ordered(abs, [1], jobs=0)

@@ -1,8 +1,9 @@
-"""Where independent tasks run: in this process, on a spawned local process pool, or as Ray tasks.
+"""Where independent tasks run: in this process, on a spawned local process pool, as Ray tasks, or
+as SLURM jobs.
 
 The sweep builds its cells here (:mod:`eaa_cli.sweep`) and Learn to Teach runs the 2m student
 sessions of an iteration here (:mod:`eaa_cli.stages.train_ltt`); the module sits under ``stages/``
-because both users are on that layer of the import order (STYLE.md §7 rule 1). Three executors
+because both users are on that layer of the import order (STYLE.md §7 rule 1). Four executors
 share one small interface (:class:`Executor`): ``submit(key, task)``, ``wait()`` (the tasks that
 ended since the last call, at least one) and ``close()``; :meth:`Executor.map_ordered` runs a
 batch and returns the results in task order, whatever order they finished in.
@@ -13,6 +14,8 @@ executor   what runs the task
 serial     this process, when the caller waits for it (``jobs=1``)
 local      a spawned ``ProcessPoolExecutor``; each worker pins BLAS and torch to one thread
 ray        Ray core tasks with ``num_cpus=1``, on a local instance or the cluster at ``address``
+slurm      one submitit job per task (``cpus_per_task=1``): sbatch on a SLURM cluster, or
+           submitit's local subprocesses or in-process debug mode (:class:`SlurmConfig`)
 =========  ===============================================================================
 
 Every task function is expected to pin threads itself as well (the stages are
@@ -21,20 +24,30 @@ On a pool, a task that raises hands its exception back as its result (``wait``) 
 that dies (killed, out of memory) becomes a :class:`WorkerDied` result; the serial executor lets
 the exception propagate.
 
-Reads and writes nothing itself.
+Reads and writes nothing itself, except the SLURM executor: submitit keeps each job's script,
+pickled task and result, and logs under :attr:`SlurmConfig.folder`.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
 import contextlib
+import difflib
+import hashlib
 import logging
 import multiprocessing
 import os
+import pickle
+import re
+import shutil
 import socket
 import threading
 import time
+import traceback
 from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
 from typing import Any, Literal, Protocol
 
 from eaa_cli.errors import ConfigError, DependencyMissingError, EaaError
@@ -44,10 +57,18 @@ __all__ = [
     "EXECUTORS",
     "ExecutorName",
     "Executor",
+    "AnyExecutor",
     "WorkerDied",
     "SerialExecutor",
     "PoolExecutor",
     "RayExecutor",
+    "SLURM_CLUSTERS",
+    "SlurmCluster",
+    "SlurmOptionValue",
+    "SlurmConfig",
+    "SlurmExecutor",
+    "parse_slurm_options",
+    "check_slurm",
     "pin_threads",
     "make_executor",
     "open_executor",
@@ -57,8 +78,8 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
-ExecutorName = Literal["local", "ray"]
-EXECUTORS: tuple[str, ...] = ("local", "ray")
+ExecutorName = Literal["local", "ray", "slurm"]
+EXECUTORS: tuple[str, ...] = ("local", "ray", "slurm")
 """The executor names a user may pass (``local`` with one job runs serially in this process)."""
 
 
@@ -311,11 +332,313 @@ class RayExecutor(_MapMixin):
             self._ray.shutdown()
 
 
+# --- SLURM (submitit) ---------------------------------------------------------------------------
+
+SlurmCluster = Literal["slurm", "local", "debug"]
+SLURM_CLUSTERS: tuple[str, ...] = ("slurm", "local", "debug")
+"""where ``executor="slurm"`` runs its jobs: ``slurm`` (sbatch), ``local`` (submitit's
+subprocesses on this machine), ``debug`` (in this process, one job at a time)"""
+
+SLURM_JOBS = 64
+"""jobs in flight on a SLURM cluster when ``jobs`` is not given"""
+
+SLURM_POLL_S = 1.0
+"""how often :meth:`SlurmExecutor.wait` looks for finished jobs (submitit reads a result file;
+it asks ``sacct`` about jobs without one at most once a minute)"""
+
+SlurmOptionValue = str | int | bool
+"""the value of one extra sbatch parameter (:attr:`SlurmConfig.options`)"""
+
+_LIST_OPTIONS = frozenset({"setup", "teardown", "srun_args"})
+"""submitit parameters that take a list: each ``KEY=VALUE`` adds one item"""
+_OPTION_KEY = re.compile(r"[a-z][a-z0-9_]*")
+
+
+@dataclass(frozen=True, kw_only=True)
+class SlurmConfig:
+    """How ``executor="slurm"`` submits its jobs, through submitit's ``AutoExecutor``."""
+
+    cluster: SlurmCluster = "slurm"
+    """``slurm``: sbatch on this SLURM cluster; ``local``: submitit's subprocesses on this
+    machine; ``debug``: in this process, one job at a time"""
+    folder: str = "eaa-slurm-logs"
+    """submitit's folder for the jobs' scripts, pickled tasks and results, and logs (relative to
+    the working directory), in one subfolder ``<UTC time>-<pid>`` per executor; on a cluster it
+    must be on a filesystem the compute nodes mount"""
+    options: tuple[tuple[str, SlurmOptionValue], ...] = ()
+    """extra sbatch parameters for every job as (submitit name, value) pairs, e.g.
+    ``(("partition", "cpu"), ("time", 120))``; see :func:`parse_slurm_options`"""
+    timeout_min: int = 240
+    """each job's time limit in minutes (4 h; the longest paper cell, the 14-room Learn to
+    Teach teacher, is priced at 1.7 h); ``time`` in ``options`` overrides it on SLURM"""
+    job_name: str = "eaa"
+    """the jobs' name in ``squeue``"""
+
+    def __post_init__(self) -> None:
+        if self.cluster not in SLURM_CLUSTERS:
+            raise ConfigError(
+                f"'cluster' must be one of {', '.join(SLURM_CLUSTERS)}; got {self.cluster!r}."
+            )
+        if isinstance(self.timeout_min, bool) or not isinstance(self.timeout_min, int):
+            raise ConfigError(f"'timeout_min' must be an int >= 1; got {self.timeout_min!r}.")
+        if self.timeout_min < 1:
+            raise ConfigError(f"'timeout_min' must be an int >= 1; got {self.timeout_min!r}.")
+        if not self.job_name:
+            raise ConfigError("'job_name' must be a non-empty string; got ''.")
+        for key, _ in self.options:
+            if not isinstance(key, str) or not _OPTION_KEY.fullmatch(key):
+                raise ConfigError(
+                    f"'options' keys must be submitit parameter names such as 'partition'; "
+                    f"got {key!r}."
+                )
+
+    @property
+    def default_jobs(self) -> int:
+        """Jobs in flight without ``jobs``: :data:`SLURM_JOBS` on SLURM, the usable cores with
+        ``local``, one with ``debug``."""
+        return {"slurm": SLURM_JOBS, "local": usable_cpus(), "debug": 1}[self.cluster]
+
+    def parameters(self) -> dict[str, Any]:
+        """The keyword arguments of submitit's ``AutoExecutor.update_parameters``: one CPU, the
+        job name and time limit, and each option as ``slurm_<name>`` (ignored off SLURM)."""
+        out: dict[str, Any] = {
+            "name": self.job_name,
+            "timeout_min": self.timeout_min,
+            "cpus_per_task": 1,
+        }
+        for key, value in self.options:
+            if key in _LIST_OPTIONS:
+                out.setdefault(f"slurm_{key}", []).append(str(value))
+            else:
+                out[f"slurm_{key}"] = value
+        return out
+
+
+def parse_slurm_options(items: Sequence[str]) -> tuple[tuple[str, SlurmOptionValue], ...]:
+    """``["partition=cpu", "time=120"]`` -> ``(("partition", "cpu"), ("time", 120))``.
+
+    Keys are submitit's names for sbatch parameters (``mail-type`` may be written for
+    ``mail_type``); integers and ``true``/``false`` become numbers and booleans, the rest stays
+    text. Whether submitit knows a key is checked by :func:`check_slurm`.
+
+    Raises
+    ------
+    ConfigError : an item is not ``KEY=VALUE``.
+    """
+    out: list[tuple[str, SlurmOptionValue]] = []
+    for item in items:
+        key, sep, raw = item.partition("=")
+        key = key.strip().lower().replace("-", "_")
+        if not sep or not _OPTION_KEY.fullmatch(key) or not raw.strip():
+            raise ConfigError(
+                f"--slurm-option {item!r} is not KEY=VALUE; pass e.g. --slurm-option "
+                "partition=cpu or --slurm-option time=120"
+            )
+        raw = raw.strip()
+        value: SlurmOptionValue = raw
+        if re.fullmatch(r"[0-9]+", raw):
+            value = int(raw)
+        elif raw.lower() in ("true", "false"):
+            value = raw.lower() == "true"
+        out.append((key, value))
+    return tuple(out)
+
+
+def check_slurm(config: SlurmConfig) -> ModuleType:
+    """Check, before any work, that ``config`` can submit jobs here; return submitit.
+
+    Raises
+    ------
+    DependencyMissingError : submitit is not installed.
+    ConfigError : ``cluster="slurm"`` without ``sbatch`` or ``srun`` on the PATH, or an option
+        submitit does not know.
+    """
+    try:
+        import submitit
+    except ImportError:
+        raise DependencyMissingError(
+            "submitit is not installed; install the [slurm] extra (`pip install -e '.[slurm]'`) "
+            "or use --executor local"
+        ) from None
+    if config.cluster == "slurm":
+        for tool in ("sbatch", "srun"):
+            if shutil.which(tool) is None:
+                raise ConfigError(
+                    f"`{tool}` not found on the PATH; run on a SLURM login node, or pass "
+                    "--slurm-cluster local to run the jobs as subprocesses here"
+                )
+    # the names AutoExecutor itself checks slurm_* parameters against (a dict one is left out)
+    known = sorted(submitit.SlurmExecutor._valid_parameters() - {"additional_parameters"})
+    for key, _ in config.options:
+        if key not in known:
+            close = difflib.get_close_matches(key, known, n=1)
+            hint = f" Did you mean {close[0]!r}?" if close else ""
+            raise ConfigError(
+                f"--slurm-option {key}: unknown SLURM parameter {key!r}.{hint} Valid: "
+                f"{', '.join(known)}"
+            )
+    return submitit
+
+
+def _key_digest() -> str | None:
+    """A digest of this process's store signing key, if any (the key itself stays here)."""
+    key = os.environ.get(KEY_ENV)
+    return hashlib.sha256(key.encode()).hexdigest()[:16] if key else None
+
+
+@dataclass(frozen=True)
+class _Raised:
+    """What a SLURM job returns when its task raised: the exception itself (submitit would keep
+    only its traceback text) and that text."""
+
+    exc: BaseException
+    trace: str
+
+
+@dataclass(frozen=True)
+class _SlurmTask:
+    """A submitit job's entry point: the store key must have arrived, threads are pinned as on
+    the pool (:func:`pin_threads`), then ``fn(task)``; an exception comes back as a value."""
+
+    fn: Callable[[Any], Any]
+    key_digest: str | None
+    """:func:`_key_digest` of the driver: the job must see the same ``EAA_STORE_KEY``"""
+
+    def __call__(self, task: Any) -> Any:
+        try:
+            if _key_digest() != self.key_digest:
+                raise EaaError(
+                    f"the job does not see the driver's {KEY_ENV}; let sbatch export the "
+                    "driver's environment (its default: unset SBATCH_EXPORT) and do not set "
+                    f"{KEY_ENV} in the nodes' shell startup files"
+                    if self.key_digest
+                    else f"the job has {KEY_ENV} set but the driver does not; set the same key "
+                    "for the driver, or unset it in the nodes' shell startup files"
+                )
+            pin_threads()
+            return self.fn(task)
+        except Exception as exc:
+            trace = traceback.format_exc()
+            try:  # it must survive the trip back (an exception with extra __init__ arguments)
+                pickle.loads(pickle.dumps(exc))
+            except Exception:
+                exc = RuntimeError(f"{type(exc).__name__}: {exc}")
+            return _Raised(exc, trace)
+
+
+class SlurmExecutor(_MapMixin):
+    """One submitit job per task (``cpus_per_task=1``), ``jobs`` in flight; see
+    :class:`SlurmConfig` for the cluster, the log folder and extra sbatch parameters.
+
+    Each job pins BLAS and torch to one thread before the task runs, as the pool's workers do,
+    so the results are the same bytes. The workers get the driver's environment (``sbatch``
+    exports it by default; the local cluster inherits it), so ``EAA_STORE_KEY`` reaches them;
+    a job that does not see the driver's key fails with a message saying so.
+
+    Raises
+    ------
+    DependencyMissingError : submitit is not installed.
+    ConfigError : no ``sbatch`` with ``cluster="slurm"``, or an option submitit refuses.
+    """
+
+    def __init__(self, fn: Callable[[Any], Any], jobs: int | None, config: SlurmConfig) -> None:
+        submitit = check_slurm(config)
+        self._submitit = submitit
+        self.config = config
+        self.capacity = jobs or config.default_jobs
+        # one folder per executor, so a local job whose pid repeats never meets an old result
+        stamp = time.strftime("%Y%m%d-%H%M%S", time.gmtime())
+        self.folder = Path(config.folder).absolute() / f"{stamp}-{os.getpid()}"
+        """where this executor's jobs keep their files (``<job id>_0_log.err`` and the rest)"""
+        self._executor = submitit.AutoExecutor(folder=self.folder, cluster=config.cluster)
+        try:
+            self._executor.update_parameters(**config.parameters())
+        except (ValueError, NameError, TypeError, AssertionError) as exc:
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ConfigError(
+                f"--slurm-option: submitit refused the parameters ({first})"
+            ) from None
+        self._task = _SlurmTask(fn, _key_digest())
+        self._jobs: dict[str, Any] = {}
+        self._refused: list[tuple[str, Any]] = []
+        logger.info("submitit %s jobs; logs in %s", config.cluster, self.folder)
+
+    def submit(self, key: str, task: Any) -> None:
+        """Submit the task as one job (``fn`` and ``task`` must pickle). A submission sbatch
+        refuses becomes a :class:`WorkerDied` result of the next :meth:`wait`."""
+        try:
+            job = self._executor.submit(self._task, task)
+        except self._submitit.core.utils.FailedJobError as exc:  # sbatch exited with an error
+            why = f"sbatch refused the job ({_last_line(exc)}); check --slurm-option"
+            self._refused.append((key, WorkerDied(why)))
+            return
+        logger.debug("task %s is job %s", key, job.job_id)
+        self._jobs[key] = job
+
+    def wait(self) -> list[tuple[str, Any]]:
+        """The jobs that ended (at least one), polled every :data:`SLURM_POLL_S` seconds."""
+        assert self._jobs or self._refused, "wait() with no job in flight"
+        while True:
+            out, self._refused = self._refused, []
+            for key, job in list(self._jobs.items()):
+                if job.done():
+                    del self._jobs[key]
+                    out.append((key, self._result(job)))
+            if out:
+                return out
+            time.sleep(SLURM_POLL_S)
+
+    def _result(self, job: Any) -> Any:
+        """A finished job's result: the task's value or exception, or :class:`WorkerDied`."""
+        utils = self._submitit.core.utils
+        if self.config.cluster == "local" and not job.paths.result_pickle.exists():
+            return self._died(job)  # its process has ended (submitit would wait 15 s for NFS)
+        try:
+            value = job.result()
+        except utils.FailedJobError as exc:  # it failed outside the task (unpickling, imports)
+            return self._died(job, _last_line(exc))
+        except utils.UncompletedJobError:  # killed, timed out, out of memory: no result
+            return self._died(job, f"state {job.state}" if self.config.cluster == "slurm" else "")
+        if isinstance(value, _Raised):
+            logger.debug("job %s raised:\n%s", job.job_id, value.trace)
+            return value.exc
+        return value
+
+    def _died(self, job: Any, why: str = "") -> WorkerDied:
+        cluster = self.config.cluster
+        what = "SLURM job" if cluster == "slurm" else f"submitit {cluster} job"
+        why = f" ({why})" if why else ""
+        return WorkerDied(
+            f"{what} {job.job_id} ended without a result{why}; see its log {job.paths.stderr}"
+        )
+
+    def close(self) -> None:
+        """Cancel the jobs still queued or running."""
+        for job in self._jobs.values():
+            if self.config.cluster != "slurm" or not job.done():  # scancel on a finished job
+                job.cancel(check=False)  # would complain on stderr
+        self._jobs.clear()
+        self._refused.clear()
+
+
+def _last_line(exc: BaseException) -> str:
+    """The exception line of a submitit error's traceback text (or its last line)."""
+    text = str(exc)
+    parts = text.split("-" * 22)
+    body = parts[1] if len(parts) >= 3 else text
+    lines = [line.strip() for line in body.strip().splitlines() if line.strip()]
+    return lines[-1] if lines else type(exc).__name__
+
+
 def _check(executor: str, jobs: int | None) -> None:
     if executor not in EXECUTORS:
         raise ConfigError(f"'executor' must be one of {', '.join(EXECUTORS)}; got {executor!r}.")
     if jobs is not None and (isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1):
         raise ConfigError(f"'jobs' must be an int >= 1; got {jobs!r}.")
+
+
+AnyExecutor = SerialExecutor | PoolExecutor | RayExecutor | SlurmExecutor
+"""what :func:`make_executor` returns (each implements :class:`Executor`)"""
 
 
 def make_executor(
@@ -325,18 +648,22 @@ def make_executor(
     jobs: int | None = None,
     address: str | None = None,
     n_tasks: int | None = None,
-) -> SerialExecutor | PoolExecutor | RayExecutor:
+    slurm: SlurmConfig | None = None,
+) -> AnyExecutor:
     """The executor that runs ``fn``: ``local`` with one job (``jobs`` or the cores this process
-    may use, capped at ``n_tasks``) is serial, with more a process pool; ``ray`` is Ray.
+    may use, capped at ``n_tasks``) is serial, with more a process pool; ``ray`` is Ray;
+    ``slurm`` submits one job per task as ``slurm`` says (default :class:`SlurmConfig`).
 
     Raises
     ------
-    ConfigError : an unknown executor or ``jobs < 1``.
-    DependencyMissingError : ``ray`` without Ray installed.
+    ConfigError : an unknown executor or ``jobs < 1``; for ``slurm``, see :func:`check_slurm`.
+    DependencyMissingError : ``ray`` without Ray installed, ``slurm`` without submitit.
     """
     _check(executor, jobs)
     if executor == "ray":
         return RayExecutor(fn, jobs, address)
+    if executor == "slurm":
+        return SlurmExecutor(fn, jobs, slurm or SlurmConfig())
     n = jobs or usable_cpus()
     if n_tasks is not None:
         n = min(n, max(1, n_tasks))
@@ -359,9 +686,12 @@ def open_executor(
     jobs: int | None = None,
     address: str | None = None,
     n_tasks: int | None = None,
-) -> Iterator[SerialExecutor | PoolExecutor | RayExecutor]:
+    slurm: SlurmConfig | None = None,
+) -> Iterator[AnyExecutor]:
     """:func:`make_executor` as a context manager that closes it (several batches, one pool)."""
-    pool = make_executor(fn, executor=executor, jobs=jobs, address=address, n_tasks=n_tasks)
+    pool = make_executor(
+        fn, executor=executor, jobs=jobs, address=address, n_tasks=n_tasks, slurm=slurm
+    )
     try:
         yield pool
     finally:
@@ -376,8 +706,10 @@ def map_ordered(
     jobs: int | None = None,
     address: str | None = None,
     on_done: Callable[[int, Any], None] | None = None,
+    slurm: SlurmConfig | None = None,
 ) -> list[Any]:
-    """``[fn(t) for t in tasks]``, run on ``executor``, results in task order.
+    """``[fn(t) for t in tasks]``, run on ``executor`` (``slurm``: how, for ``executor="slurm"``),
+    results in task order.
 
     The results do not depend on the executor or the job count as long as ``fn`` is a pure
     function of its task (seeded, single-threaded). ``on_done(index, result)`` is called as each
@@ -389,6 +721,6 @@ def map_ordered(
     [2, 3, 1]
     """
     with open_executor(
-        fn, executor=executor, jobs=jobs, address=address, n_tasks=len(tasks)
+        fn, executor=executor, jobs=jobs, address=address, n_tasks=len(tasks), slurm=slurm
     ) as pool:
         return pool.map_ordered(tasks, on_done=on_done)
