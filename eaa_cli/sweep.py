@@ -1,4 +1,4 @@
-"""Sweeps: build the cells of a plan in dependency order, in process, on a pool or on Ray.
+"""Sweeps: build the cells of a plan in dependency order, in process, on a pool, on Ray or SLURM.
 
 The cells and their ids come from :mod:`eaa_cli.pipelines` (:func:`~eaa_cli.pipelines.plan`);
 this module prices and builds them:
@@ -6,8 +6,9 @@ this module prices and builds them:
 - :func:`estimate` prices the cells still to build from the measured wall time of comparable
   finished cells in the store (else from :data:`RATES`, measured on the 2-core reference machine);
 - :func:`run_plan` builds the cells to do: in this process (``jobs=1``), on a local
-  ``ProcessPoolExecutor`` (spawned workers) or as Ray core tasks (``num_cpus=1`` each), through
-  the executors of :mod:`eaa_cli.stages.executors` (shared with Learn to Teach). Every stage
+  ``ProcessPoolExecutor`` (spawned workers), as Ray core tasks (``num_cpus=1`` each) or as SLURM
+  jobs (submitit, one CPU each), through the executors of :mod:`eaa_cli.stages.executors`
+  (shared with Learn to Teach). Every stage
   pins BLAS and torch to one thread, so ids and bytes are the same under every executor. A failed
   cell is reported and the others go on; its dependents are skipped.
 
@@ -31,7 +32,14 @@ from typing import Any, Literal
 
 from eaa_cli.errors import ConfigError, EaaError
 from eaa_cli.pipelines import STAGES, Plan, PlannedCell, load_pipeline, make_config, plan
-from eaa_cli.stages.executors import WorkerDied, make_executor
+from eaa_cli.stages.executors import (
+    EXECUTORS,
+    ExecutorName,
+    SlurmConfig,
+    WorkerDied,
+    check_slurm,
+    make_executor,
+)
 from eaa_cli.store import ArtifactStore, Manifest
 
 __all__ = [
@@ -268,12 +276,7 @@ def run_cell(task: CellTask) -> CellOutcome:
         store = ArtifactStore(task.store_root)
         missing = [i for i in task.inputs if not store.exists(i)]
         if missing:
-            shared = (
-                "; with Ray the store must be on a filesystem that every node mounts at the same "
-                "path (see pipelines/README.md)"
-                if task.executor == "ray"
-                else ""
-            )
+            shared = f"; {_shared_store(task.executor)}" if task.executor in _CLUSTERS else ""
             raise EaaError(
                 f"input {missing[0]} is not in the store {task.store_root} on {host}{shared}"
             )
@@ -361,7 +364,8 @@ class _Cells:
         for key, result in self._pool.wait():
             task = self._tasks.pop(key)
             if isinstance(result, BaseException):  # the worker died (killed, out of memory)
-                error = str(result) if isinstance(result, WorkerDied) else _died(result)
+                one_line = isinstance(result, (WorkerDied, EaaError))  # a job's own check
+                error = str(result) if one_line else _died(result)
                 out.append(CellOutcome(task.key, task.name, "failed", error=error))
             else:
                 out.append(result)
@@ -373,6 +377,18 @@ class _Cells:
 
 def _died(exc: BaseException) -> str:
     return f"the worker process died ({type(exc).__name__}: {exc})"
+
+
+_CLUSTERS = {"ray": "Ray", "slurm": "SLURM"}
+"""the executors whose workers may run on other machines -> how their docs name them"""
+
+
+def _shared_store(executor: str) -> str:
+    """The shared-filesystem requirement, as the executor's error messages state it."""
+    return (
+        f"with {_CLUSTERS.get(executor, executor)} the store must be on a filesystem that every "
+        f"node mounts at the same path (see docs/{executor}.md)"
+    )
 
 
 @dataclass(frozen=True)
@@ -418,9 +434,10 @@ def run_plan(
     plan_: Plan,
     store: ArtifactStore,
     *,
-    executor: Literal["local", "ray"] = "local",
+    executor: ExecutorName = "local",
     jobs: int | None = None,
     address: str | None = None,
+    slurm: SlurmConfig | None = None,
     progress: Callable[[SweepProgress], None] | None = None,
     command: Sequence[str] = (),
 ) -> SweepReport:
@@ -428,21 +445,28 @@ def run_plan(
 
     ``executor="local"`` runs in this process with ``jobs=1`` and on a spawned process pool of
     ``jobs`` workers otherwise (default: all cores). ``executor="ray"`` submits Ray core tasks
-    (``num_cpus=1`` each) to a local Ray instance or to the cluster at ``address``; the store root
-    must then be a path every node sees (a shared filesystem). Ready cells start longest first. A
-    cell that fails is reported and the cells that read it are skipped; the others go on. Every
-    built artefact gets its cell's alias in the store.
+    (``num_cpus=1`` each) to a local Ray instance or to the cluster at ``address``;
+    ``executor="slurm"`` submits one submitit job per cell as ``slurm`` says (default: sbatch
+    on this cluster, :data:`~eaa_cli.stages.executors.SLURM_JOBS` in flight). On a cluster the
+    store root must be a path every node sees (a shared filesystem). Ready cells start longest
+    first. A cell that fails is reported and the cells that read it are skipped; the others go
+    on. Every built artefact gets its cell's alias in the store.
 
     Raises
     ------
     DependencyMissingError
-        ``executor="ray"`` without Ray installed.
+        ``executor="ray"`` without Ray installed, ``executor="slurm"`` without submitit.
+    ConfigError
+        ``executor="slurm"`` without ``sbatch`` on a SLURM cluster, or a SLURM option submitit
+        refuses (:func:`~eaa_cli.stages.executors.check_slurm`).
     """
     started = time.perf_counter()
-    if executor not in ("local", "ray"):
-        raise ConfigError(f"'executor' must be one of local, ray; got {executor!r}.")
+    if executor not in EXECUTORS:
+        raise ConfigError(f"'executor' must be one of {', '.join(EXECUTORS)}; got {executor!r}.")
     if jobs is not None and (not isinstance(jobs, int) or jobs < 1):
         raise ConfigError(f"'jobs' must be an int >= 1; got {jobs!r}.")
+    if executor == "slurm":
+        check_slurm(slurm or SlurmConfig())  # before the first alias is written
     todo = {pc.cell.key: pc for pc in plan_.by_status("todo")}
     outcomes: dict[str, CellOutcome] = {}
     ids: dict[str, str] = {  # a finished cell has its id
@@ -456,7 +480,14 @@ def run_plan(
         estimate(plan_, store, jobs=jobs or 1)
 
     pool = _Cells(
-        make_executor(run_cell, executor=executor, jobs=jobs, address=address, n_tasks=len(todo))
+        make_executor(
+            run_cell,
+            executor=executor,
+            jobs=jobs,
+            address=address,
+            n_tasks=len(todo),
+            slurm=slurm,
+        )
     )
     running: dict[str, str] = {}
     waiting = dict(todo)
@@ -544,8 +575,8 @@ def _checked(
             outcome,
             status="failed",
             error=(
-                f"built {outcome.id} on {outcome.host}, but it is not in {store.root} here; the "
-                "store must be on a filesystem every Ray node mounts at the same path"
+                f"built {outcome.id} on {outcome.host}, but it is not in {store.root} here; "
+                f"{_shared_store(executor)}"
             ),
         )
     if outcome.id != pc.id:  # the id prediction drifted from the stage: a bug, worth a warning

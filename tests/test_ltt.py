@@ -307,6 +307,21 @@ def test_serial_and_pool_give_the_same_teacher(store, trained) -> None:
     assert [e for _, e in read_events(store.file(pooled, "events.mcap"))] == events
 
 
+def test_slurm_jobs_give_the_same_teacher(store, trained, tmp_path) -> None:
+    """Each session a submitit job (the local cluster: subprocesses, as SLURM nodes would run)."""
+    pytest.importorskip("submitit")
+    from eaa_cli.stages.executors import SlurmConfig
+
+    theta_bytes = store.file(trained, "teacher_theta.json").read_bytes()
+    slurm = SlurmConfig(cluster="local", folder=str(tmp_path / "logs"))
+    config = LttConfig(**TINY)
+    jobs = train_ltt(config, "tiny-teacher", store, executor="slurm", slurm=slurm, force=True)
+    assert jobs.id == trained.id
+    assert store.file(jobs, "teacher_theta.json").read_bytes() == theta_bytes
+    [run_dir] = (tmp_path / "logs").iterdir()
+    assert len(list(run_dir.glob("*_0_log.err"))) == 2  # 2m = 2 sessions, one job each
+
+
 def test_an_interrupted_run_resumes_with_only_the_missing_sessions(store, monkeypatch) -> None:
     import eaa_cli.stages.train_ltt as ltt_stage
 

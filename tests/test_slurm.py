@@ -178,3 +178,21 @@ def test_a_job_without_the_drivers_store_key_fails_saying_so(tmp_path, monkeypat
     [(_, result)] = run_all(ex, {"a": 0}).items()
     assert isinstance(result, EaaError)
     assert str(result).startswith(f"the job does not see the driver's {KEY_ENV}; let sbatch export")
+
+
+def test_train_ltt_checks_slurm_before_any_work(tmp_path, cli, monkeypatch) -> None:
+    monkeypatch.setattr(executors.shutil, "which", lambda name: None)
+    args = ["train-ltt", "--teacher", "nosuch", "--executor", "slurm"]
+    result = cli(*args, store=tmp_path / "store")
+    assert result.exit_code == 2, result.output
+    assert result.stderr.strip().startswith("error: `sbatch` not found on the PATH;")
+    assert "Traceback" not in result.output and not (tmp_path / "store").exists()
+    result = cli(*args, "--slurm-cluster", "local", "--slurm-option", "mem", store=tmp_path / "s")
+    assert result.exit_code == 2
+    assert result.stderr.strip() == (
+        "error: --slurm-option 'mem' is not KEY=VALUE; pass e.g. --slurm-option partition=cpu or "
+        "--slurm-option time=120"
+    )
+    # the teacher is looked up only once the executor's options passed
+    result = cli(*args, "--slurm-cluster", "local", store=tmp_path / "s")
+    assert result.exit_code == 1 and "no artefact 'nosuch'" in result.stderr

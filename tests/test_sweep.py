@@ -192,6 +192,68 @@ def test_ray_gives_the_same_ids_and_bytes(built, tmp_path) -> None:
     assert hashes(other) == hashes(store)
 
 
+def test_slurm_local_cluster_gives_the_same_ids_and_bytes(built, tmp_path) -> None:
+    """Every cell is a submitit job (here subprocesses of this machine, as on SLURM nodes)."""
+    pytest.importorskip("submitit")
+    from eaa_cli.stages.executors import SlurmConfig
+
+    path, store, _ = built
+    other = ArtifactStore(tmp_path / "store-slurm")
+    slurm = SlurmConfig(cluster="local", folder=str(tmp_path / "logs"))
+    report = run_plan(plan([path], "quick", other), other, executor="slurm", jobs=2, slurm=slurm)
+    assert report.ok and report.count("built") == 4 and report.jobs == 2
+    assert report.executor == "slurm"
+    assert hashes(other) == hashes(store)
+    [run_dir] = (tmp_path / "logs").iterdir()  # one folder per sweep, 4 jobs' logs in it
+    assert len(list(run_dir.glob("*_0_log.err"))) == 4
+
+
+def test_slurm_executor_errors_are_one_line_before_any_work(
+    built, tmp_path, monkeypatch, cli
+) -> None:
+    from eaa_cli.stages import executors
+
+    path, _, _ = built
+    store = tmp_path / "s"
+    sweep_slurm = ["sweep", str(path), "--scale", "quick", "--executor", "slurm"]
+
+    def one_line(args, message, code=2):
+        result = cli(*args, store=store)
+        assert result.exit_code == code, result.output
+        assert result.stderr.strip() == f"error: {message}"
+        assert "Traceback" not in result.output
+        assert not store.exists()  # nothing planned, aliased or built
+
+    monkeypatch.setattr(executors.shutil, "which", lambda name: None)  # a machine without SLURM
+    one_line(
+        sweep_slurm,
+        "`sbatch` not found on the PATH; run on a SLURM login node, or pass --slurm-cluster local "
+        "to run the jobs as subprocesses here",
+    )
+    local = [*sweep_slurm, "--slurm-cluster", "local"]
+    one_line(
+        [*local, "--slurm-option", "partition:cpu"],
+        "--slurm-option 'partition:cpu' is not KEY=VALUE; pass e.g. --slurm-option partition=cpu "
+        "or --slurm-option time=120",
+    )
+    result = cli(*local, "--slurm-option", "acount=proj", store=store)
+    assert result.exit_code == 2 and not store.exists()
+    assert result.stderr.startswith(
+        "error: --slurm-option acount: unknown SLURM parameter 'acount'. Did you mean 'account'?"
+    )
+    one_line(
+        ["sweep", str(path), "--slurm-option", "partition=cpu"],
+        "--slurm-option applies to --executor slurm only; pass --executor slurm or drop it",
+    )
+    monkeypatch.setitem(sys.modules, "submitit", None)  # `import submitit` now raises ImportError
+    one_line(
+        local,
+        "submitit is not installed; install the [slurm] extra (`pip install -e '.[slurm]'`) or "
+        "use --executor local",
+        code=1,  # a user error, as Ray's: exit 1
+    )
+
+
 FAILING = TINY.replace(
     '[teachers.t]\nenv = "usar-4room-norubble"',
     '[teachers.bad]\nenv = "usar-4room-norubble"\nepisodes = 30\n'
@@ -234,6 +296,39 @@ def test_a_failing_cell_does_not_stop_the_others(tmp_path, cli) -> None:
     kinds = sorted(m.kind for m in store.list())
     assert kinds == ["run", "run", "teacher", "tree"]
     assert store.resolve("quick-teacher-t").kind == "teacher"
+
+
+def test_failed_and_dead_slurm_jobs_are_failed_cells(tmp_path, monkeypatch, cli) -> None:
+    """On submitit's local cluster: a cell whose stage refuses its config fails with its one
+    line; a job whose process dies fails with a line naming the job and its log, and the cells
+    that read it are skipped; the rest is built."""
+    pytest.importorskip("submitit")
+    path = write(tmp_path / "pipes", FAILING)
+
+    def kill_the_tree(task):  # runs in the job's process, where run_cell is the real one
+        import os
+
+        import eaa_cli.sweep
+
+        if task.stage == "distill":
+            os._exit(9)  # as the OOM killer would
+        return eaa_cli.sweep.run_cell(task)
+
+    monkeypatch.setattr(sweep, "run_cell", kill_the_tree)
+    args = ["sweep", str(path), "--scale", "quick", "--executor", "slurm", "--jobs", "2"]
+    args += ["--slurm-cluster", "local", "--slurm-folder", str(tmp_path / "logs")]
+    result = cli(*args, store=tmp_path / "store")
+    assert result.exit_code == 1, result.output
+    assert "Traceback" not in result.output
+    failed = sorted(line for line in result.stderr.splitlines() if line.startswith("FAILED"))
+    assert failed[0] == (
+        "FAILED   run t aa s0 (no tree): teacher_mode 'tree' needs a tree; pass --tree"
+    )
+    assert failed[1].startswith("FAILED   tree t: submitit local job ")
+    assert "ended without a result; see its log " in failed[1]
+    assert Path(failed[1].rsplit(" ", 1)[1]).is_file()
+    assert "SKIPPED  run s eaa-early s0: reads tree t, which failed" in result.stderr
+    assert [m.kind for m in ArtifactStore(tmp_path / "store").list()] == ["teacher"]
 
 
 def test_cells_that_read_a_failed_cell_are_skipped(tmp_path, monkeypatch) -> None:

@@ -11,7 +11,8 @@ import json
 import sys
 from collections.abc import Callable
 from enum import Enum
-from typing import TYPE_CHECKING, Annotated, Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated, Any, NoReturn
 
 import typer
 from rich.console import Console
@@ -30,6 +31,7 @@ from eaa_cli.errors import ConfigError
 from eaa_cli.store.manifest import UTC_FORMAT
 
 if TYPE_CHECKING:  # the store loads on first use, not with `eaa --help`
+    from eaa_cli.stages.executors import SlurmConfig
     from eaa_cli.store import ArtifactStore, Manifest
 
 __all__ = [
@@ -44,6 +46,11 @@ __all__ = [
     "SweepExecutor",
     "ExecutorOpt",
     "AddressOpt",
+    "SlurmClusterChoice",
+    "SlurmClusterOpt",
+    "SlurmFolderOpt",
+    "SlurmOptionOpt",
+    "slurm_config",
     "ScaleOpt",
     "family_defaults_help",
     "open_store",
@@ -81,10 +88,14 @@ class SweepExecutor(str, Enum):
 
     local = "local"
     ray = "ray"
+    slurm = "slurm"
 
 
 ExecutorOpt = Annotated[
-    SweepExecutor, typer.Option("--executor", help="local process pool, or Ray core tasks.")
+    SweepExecutor,
+    typer.Option(
+        "--executor", help="local process pool, Ray core tasks, or SLURM jobs (submitit)."
+    ),
 ]
 AddressOpt = Annotated[
     str | None,
@@ -93,6 +104,85 @@ AddressOpt = Annotated[
         help="Ray cluster address, e.g. auto or ray://host:10001 (default: a local instance).",
     ),
 ]
+
+
+class SlurmClusterChoice(str, Enum):
+    """Where ``--executor slurm`` runs its jobs (``eaa_cli.stages.executors.SlurmConfig``)."""
+
+    slurm = "slurm"
+    local = "local"
+    debug = "debug"
+
+
+SlurmClusterOpt = Annotated[
+    SlurmClusterChoice | None,
+    typer.Option(
+        "--slurm-cluster",
+        help="With --executor slurm: slurm (sbatch on this cluster; the default), local "
+        "(submitit subprocesses on this machine, no SLURM needed) or debug (in this process).",
+        show_default=False,
+    ),
+]
+SlurmOptionOpt = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--slurm-option",
+        metavar="KEY=VALUE",
+        help="sbatch parameter for every job, in submitit's names (repeatable), e.g. "
+        "partition=cpu, time=120 (minutes), mem=4G, account=myproj, qos=normal.",
+    ),
+]
+SlurmFolderOpt = Annotated[
+    Path | None,
+    typer.Option(
+        "--slurm-folder",
+        help="Folder for the jobs' scripts, pickles and logs, on a filesystem the nodes mount "
+        "(default: ./eaa-slurm-logs).",
+        show_default=False,
+    ),
+]
+
+
+def slurm_config(
+    executor: SweepExecutor,
+    cluster: SlurmClusterChoice | None,
+    folder: Path | None,
+    options: list[str] | None,
+) -> SlurmConfig | None:
+    """The settings of ``--executor slurm`` (None for other executors), checked before any
+    work: a bad ``--slurm-option``, no ``sbatch``, or a SLURM option with another executor is a
+    usage error (one line, exit 2); a missing submitit is a user error (exit 1)."""
+    from eaa_cli.stages.executors import SlurmConfig, check_slurm, parse_slurm_options
+
+    def usage_error(message: str) -> NoReturn:
+        err_console.print(f"error: {message}", markup=False, highlight=False, soft_wrap=True)
+        raise typer.Exit(code=2)
+
+    if executor != SweepExecutor.slurm:
+        given = [
+            flag
+            for flag, value in (
+                ("--slurm-cluster", cluster),
+                ("--slurm-folder", folder),
+                ("--slurm-option", options),
+            )
+            if value
+        ]
+        if given:
+            usage_error(
+                f"{given[0]} applies to --executor slurm only; pass --executor slurm or drop it"
+            )
+        return None
+    try:
+        config = SlurmConfig(
+            cluster=(cluster or SlurmClusterChoice.slurm).value,
+            folder=SlurmConfig.folder if folder is None else str(folder),
+            options=parse_slurm_options(options or []),
+        )
+        check_slurm(config)
+    except ConfigError as exc:
+        usage_error(str(exc))
+    return config
 
 
 ScaleOpt = Annotated[

@@ -18,16 +18,20 @@ from eaa_cli.cli.common import (
     NameOpt,
     ResumeOpt,
     SeedOpt,
+    SlurmClusterOpt,
+    SlurmFolderOpt,
+    SlurmOptionOpt,
     SweepExecutor,
     family_defaults_help,
     open_store,
     progress_bar,
     render_manifest_summary,
+    slurm_config,
 )
 from eaa_cli.cli.config import ConfigFileOpt, SetOpt, with_overrides
 
 if TYPE_CHECKING:  # the stage (and torch) load on first use, not with `eaa --help`
-    from eaa_cli.stages.executors import ExecutorName
+    from eaa_cli.stages.executors import ExecutorName, SlurmConfig
     from eaa_cli.stages.train_ltt import LttConfig, LttProgress
     from eaa_cli.store import ArtifactStore, Manifest
 
@@ -43,6 +47,7 @@ def trained_ltt(
     executor: ExecutorName = "local",
     jobs: int | None = None,
     address: str | None = None,
+    slurm: SlurmConfig | None = None,
     name: str | None = None,
     force: bool = False,
     resume: bool = False,
@@ -72,6 +77,7 @@ def trained_ltt(
             executor=executor,
             jobs=jobs,
             address=address,
+            slurm=slurm,
             name=name,
             force=force,
             resume=resume,
@@ -133,11 +139,15 @@ def train_ltt_cmd(
         typer.Option(
             "--jobs",
             min=1,
-            help="Sessions at once (default: all cores, at most 2m; Ray: the cluster's CPUs).",
+            help="Sessions at once (default: all cores, at most 2m; Ray: the cluster's CPUs; "
+            "SLURM: 64 jobs).",
             show_default=False,
         ),
     ] = None,
     address: AddressOpt = None,
+    slurm_cluster: SlurmClusterOpt = None,
+    slurm_options: SlurmOptionOpt = None,
+    slurm_folder: SlurmFolderOpt = None,
     seed: SeedOpt = 0,
     name: NameOpt = None,
     sets: SetOpt = None,
@@ -154,9 +164,12 @@ def train_ltt_cmd(
 
     Examples: eaa train-ltt --teacher teacher-4room --jobs 2 --name ltt-4room ;
     eaa train-ltt --teacher teacher-4room --iterations 1 --perturbations 1 --checkpoints 20 ;
-    eaa train-ltt --teacher teacher-14room --executor ray --address auto
+    eaa train-ltt --teacher teacher-14room --executor ray --address auto ;
+    eaa train-ltt --teacher teacher-14room --executor slurm --slurm-option partition=cpu
     """
     from eaa_cli.stages.train_ltt import LttConfig
+
+    slurm = slurm_config(executor, slurm_cluster, slurm_folder, slurm_options)
 
     config = LttConfig(
         iterations=iterations,
@@ -177,6 +190,7 @@ def train_ltt_cmd(
         executor=executor.value,
         jobs=jobs,
         address=address,
+        slurm=slurm,
         name=name,
         force=force,
         resume=resume,

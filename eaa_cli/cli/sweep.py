@@ -17,12 +17,16 @@ from eaa_cli.cli.common import (
     ExecutorOpt,
     JsonOpt,
     ScaleOpt,
+    SlurmClusterOpt,
+    SlurmFolderOpt,
+    SlurmOptionOpt,
     SweepExecutor,
     console,
     err_console,
     open_store,
     print_json,
     progress_bar,
+    slurm_config,
 )
 from eaa_cli.stages.executors import usable_cpus
 
@@ -143,11 +147,14 @@ def sweep_cmd(
         typer.Option(
             "--jobs",
             min=1,
-            help="Cells at once (default: all cores; Ray: the cluster's CPUs).",
+            help="Cells at once (default: all cores; Ray: the cluster's CPUs; SLURM: 64 jobs).",
             show_default=False,
         ),
     ] = None,
     address: AddressOpt = None,
+    slurm_cluster: SlurmClusterOpt = None,
+    slurm_options: SlurmOptionOpt = None,
+    slurm_folder: SlurmFolderOpt = None,
     dry_run: Annotated[
         bool,
         typer.Option(
@@ -162,15 +169,18 @@ def sweep_cmd(
     failed). Cells whose env, method or stage does not exist yet are listed as missing.
 
     Examples: eaa sweep fig4 --scale quick --jobs 2 ; eaa sweep fig4 fig5 --dry-run ;
-    eaa --store /shared/artifacts sweep fig4 --executor ray --address auto
+    eaa --store /shared/artifacts sweep fig4 --executor ray --address auto ;
+    eaa --store /shared/artifacts sweep fig4 --executor slurm --slurm-option partition=cpu ;
+    eaa sweep fig4 --scale quick --executor slurm --slurm-cluster local --jobs 2
     """
     from eaa_cli.pipelines import plan, resolve_pipeline
     from eaa_cli.sweep import estimate, run_plan
 
+    slurm = slurm_config(executor, slurm_cluster, slurm_folder, slurm_options)
     store = open_store(ctx)
     paths = [resolve_pipeline(p) for p in pipelines]
     the_plan = plan(paths, scale, store)
-    n_jobs = jobs or usable_cpus()
+    n_jobs = jobs or (slurm.default_jobs if slurm is not None else usable_cpus())
     est = estimate(the_plan, store, jobs=n_jobs)
     if dry_run:
         paper = None
@@ -215,6 +225,7 @@ def sweep_cmd(
             executor=executor.value,
             jobs=jobs,
             address=address,
+            slurm=slurm,
             progress=on_progress,
             command=["eaa", *sys.argv[1:]],
         )

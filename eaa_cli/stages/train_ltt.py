@@ -17,10 +17,10 @@ draws ε_1..ε_m ~ N(0, I₉) and runs the 2m sessions θ_j ± σε_i, the pair 
 seed s_{j,i}; the 2m returns are rank-transformed to u ∈ [−0.5, 0.5] and θ_{j+1} = θ_j +
 α/(2mσ)·Σ_i (u_i⁺ − u_i⁻) ε_i. The teacher is θ̄ = θ_J; the θ_j with the best mean G is logged.
 The 2m sessions of an iteration run in parallel on the sweep's executors
-(:mod:`eaa_cli.stages.executors`: this process, a local process pool or Ray); every session is a
-pure function of its task (seeded, one thread), so the result is the same for every executor and
-job count. Session seeds are >= 2**31 (:data:`SESSION_SEED_BASE`) and the reported runs' seeds
-are below it, so no session shares a student, env or action stream with a reported run.
+(:mod:`eaa_cli.stages.executors`: this process, a local process pool, Ray or SLURM jobs); every
+session is a pure function of its task (seeded, one thread), so the result is the same for every
+executor and job count. Session seeds are >= 2**31 (:data:`SESSION_SEED_BASE`) and the reported
+runs' seeds are below it, so no session shares a student, env or action stream with a reported run.
 
 J, E, H and B₀ default to the env family's row of :mod:`eaa_cli.defaults` (spec §3.2): 4-room
 E = 10, H = 200 (<= 2,000 episodes), J = 6; 14-room E = 40, H = 250 (<= 10,000 episodes), J = 3;
@@ -88,7 +88,7 @@ from eaa_cli.stages.advise import (
     drop_other_learners,
     student_learner_config,
 )
-from eaa_cli.stages.executors import ExecutorName, open_executor
+from eaa_cli.stages.executors import ExecutorName, SlurmConfig, check_slurm, open_executor
 from eaa_cli.stages.ltt_teachers import THETA_FILE, THETA_SCHEMA
 from eaa_cli.stages.teachers import LoadedTeacher, default_learner, load_teacher, make_learner
 from eaa_cli.store import ArtifactStore, Manifest
@@ -418,6 +418,7 @@ def train_ltt(
     executor: ExecutorName = "local",
     jobs: int | None = None,
     address: str | None = None,
+    slurm: SlurmConfig | None = None,
     name: str | None = None,
     force: bool = False,
     resume: bool = False,
@@ -429,7 +430,8 @@ def train_ltt(
     ``teacher`` is an id, prefix or alias. The 2m sessions of each iteration run on
     ``executor``: ``local`` runs them in this process with ``jobs=1`` and on a spawned pool of
     ``jobs`` workers otherwise (default: all cores, at most 2m); ``ray`` as Ray tasks (a local
-    instance, or the cluster at ``address``). The artefact does not depend on the executor. A
+    instance, or the cluster at ``address``); ``slurm`` as one submitit job each, as ``slurm``
+    says. The artefact does not depend on the executor. A
     finished artefact with the same id is returned as is unless ``force``.
 
     Every finished session is kept in the store's scratch directory for this id until the
@@ -441,7 +443,10 @@ def train_ltt(
     ArtifactNotFoundError, WrongArtifactKindError, CorruptArtifactError : a bad teacher.
     ConfigError : a student this env's learner cannot be advised, or a teacher whose greedy
         return is not > 0.
-    DependencyMissingError : ``executor="ray"`` without Ray installed.
+    DependencyMissingError : ``executor="ray"`` without Ray installed, ``executor="slurm"``
+        without submitit.
+    ConfigError : ``executor="slurm"`` without ``sbatch`` on a SLURM cluster, or a SLURM option
+        submitit refuses.
 
     Examples
     --------
@@ -450,6 +455,8 @@ def train_ltt(
     >>> m.metrics["theta"], m.metrics["total_env_steps"]                     # doctest: +SKIP
     """
     started = time.perf_counter()
+    if executor == "slurm":
+        check_slurm(slurm or SlurmConfig())
     loaded = load_teacher(store, teacher)
     learner_name = default_learner(loaded.env_id)
     if learner_name not in ADVISED_LEARNERS:
@@ -483,6 +490,7 @@ def train_ltt(
                 executor,
                 jobs,
                 address,
+                slurm,
                 progress,
                 resume,
             )
@@ -500,6 +508,7 @@ def _train(
     executor: ExecutorName,
     jobs: int | None,
     address: str | None,
+    slurm: SlurmConfig | None,
     progress: Callable[[LttProgress], None] | None,
     resume: bool,
 ) -> dict[str, Any]:
@@ -524,7 +533,12 @@ def _train(
     }
     with (
         open_executor(
-            _session_task, executor=executor, jobs=jobs, address=address, n_tasks=2 * m
+            _session_task,
+            executor=executor,
+            jobs=jobs,
+            address=address,
+            n_tasks=2 * m,
+            slurm=slurm,
         ) as pool,
         EventWriter(build.dir / EVENTS_FILE, metadata=metadata) as writer,
     ):
