@@ -169,8 +169,8 @@ def sweep_cmd(
     failed). Cells whose env, method or stage does not exist yet are listed as missing.
 
     Examples: eaa sweep fig4 --scale quick --jobs 2 ; eaa sweep fig4 fig5 --dry-run ;
-    eaa --store /shared/artifacts sweep fig4 --executor ray --address auto ;
-    eaa --store /shared/artifacts sweep fig4 --executor slurm --slurm-option partition=cpu ;
+    eaa --store /shared/artifacts sweep fig4 --executor slurm --slurm-option partition=cpu
+    (or --executor ray --address auto) ;
     eaa sweep fig4 --scale quick --executor slurm --slurm-cluster local --jobs 2
     """
     from eaa_cli.pipelines import plan, resolve_pipeline
