@@ -209,7 +209,9 @@ def test_map_ordered_serial_keeps_order_and_raises_and_checks_its_arguments() ->
     assert out == [2, 3, 1] and seen == [0, 1, 2]
     with pytest.raises(ValueError, match="invalid literal"):
         map_ordered(int, ["1", "x"], jobs=1)
-    with pytest.raises(ConfigError, match="'executor' must be one of local, ray; got 'dask'."):
+    with pytest.raises(
+        ConfigError, match="'executor' must be one of local, ray, slurm; got 'dask'."
+    ):
         map_ordered(abs, [1], executor="dask")  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match="'jobs' must be an int >= 1; got 0."):
         map_ordered(abs, [1], jobs=0)
@@ -303,6 +305,21 @@ def test_serial_and_pool_give_the_same_teacher(store, trained) -> None:
 
     assert no_seconds(store.file(pooled, "sessions.csv").read_text()) == no_seconds(rows)
     assert [e for _, e in read_events(store.file(pooled, "events.mcap"))] == events
+
+
+def test_slurm_jobs_give_the_same_teacher(store, trained, tmp_path) -> None:
+    """Each session a submitit job (the local cluster: subprocesses, as SLURM nodes would run)."""
+    pytest.importorskip("submitit")
+    from eaa_cli.stages.executors import SlurmConfig
+
+    theta_bytes = store.file(trained, "teacher_theta.json").read_bytes()
+    slurm = SlurmConfig(cluster="local", folder=str(tmp_path / "logs"))
+    config = LttConfig(**TINY)
+    jobs = train_ltt(config, "tiny-teacher", store, executor="slurm", slurm=slurm, force=True)
+    assert jobs.id == trained.id
+    assert store.file(jobs, "teacher_theta.json").read_bytes() == theta_bytes
+    [run_dir] = (tmp_path / "logs").iterdir()
+    assert len(list(run_dir.glob("*_0_log.err"))) == 2  # 2m = 2 sessions, one job each
 
 
 def test_an_interrupted_run_resumes_with_only_the_missing_sessions(store, monkeypatch) -> None:
