@@ -283,7 +283,10 @@ def test_a_failing_cell_does_not_stop_the_others(tmp_path, cli) -> None:
         "reads teacher bad, which is invalid",
     ]
     # the tree-mode AA run without a tree fails inside its stage, at run time
-    result = cli("sweep", str(path), "--scale", "quick", "--jobs", "1", store=tmp_path / "store")
+    wide = {"COLUMNS": "250"}  # the title below must fit on one line
+    result = cli(
+        "sweep", str(path), "--scale", "quick", "--jobs", "1", store=tmp_path / "store", env=wide
+    )
     assert result.exit_code == 1
     assert "Traceback" not in result.output
     assert "invalid: teacher bad: 'n_rubble' must be None or an int in [0, 4]" in result.output
@@ -292,6 +295,8 @@ def test_a_failing_cell_does_not_stop_the_others(tmp_path, cli) -> None:
         "FAILED   run t aa s0 (no tree): teacher_mode 'tree' needs a tree; pass --tree"
         in result.output
     )
+    # the summary's title keeps the pipeline's whole path on one line (not wrapped to the table)
+    assert f"sweep {path} (quick scale)" in result.output.splitlines()
     # everything else was built: the good teacher, its tree, EAA s0 and AA s1
     kinds = sorted(m.kind for m in store.list())
     assert kinds == ["run", "run", "teacher", "tree"]

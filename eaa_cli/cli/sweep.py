@@ -253,7 +253,8 @@ def sweep_cmd(
             }
         )
     else:
-        table = Table(title=f"sweep {' '.join(pipelines)} ({scale} scale)")
+        title = f"sweep {' '.join(pipelines)} ({scale} scale)"
+        table = Table(title=title, min_width=len(title))  # a long path stays on one line
         table.add_column("cells")
         table.add_column("count")
         for key in ("built", "reused", "failed", "skipped", "missing", "invalid"):
