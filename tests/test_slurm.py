@@ -12,6 +12,7 @@ and bytes as the pool, failed cells, the CLI's errors) is in test_sweep.py.
 from __future__ import annotations
 
 import os
+import signal
 import sys
 import time
 from pathlib import Path
@@ -149,10 +150,18 @@ def test_map_ordered_on_the_debug_cluster_keeps_task_order(tmp_path) -> None:
         map_ordered(task, [0, 2], executor="slurm", slurm=slurm)
 
 
-def test_close_cancels_the_running_jobs(tmp_path) -> None:
+@pytest.mark.parametrize("sigint", ["handled", "ignored"])
+def test_close_cancels_the_running_jobs(tmp_path, sigint) -> None:
+    """Also when the driver ignores SIGINT (nohup, a background shell): its local jobs inherit
+    that, and submitit's cancel (a SIGINT) would not stop them."""
     ex = SlurmExecutor(sleeper, 1, SlurmConfig(cluster="local", folder=str(tmp_path / "logs")))
     pid_file = tmp_path / "job.pid"
-    ex.submit("sleep", str(pid_file))
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN) if sigint == "ignored" else None
+    try:
+        ex.submit("sleep", str(pid_file))
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
     deadline = time.monotonic() + 60
     while not pid_file.exists():
         assert time.monotonic() < deadline, "the job did not start in 60 s"

@@ -40,6 +40,7 @@ import os
 import pickle
 import re
 import shutil
+import signal
 import socket
 import threading
 import time
@@ -103,6 +104,11 @@ def _init_worker(parent_pid: int) -> None:
     the process that started it is gone (a driver killed with SIGKILL cannot stop its pool; a
     worker it leaves would run on for the length of a cell, holding the driver's stdout)."""
     pin_threads()
+    _exit_with_parent(parent_pid)
+
+
+def _exit_with_parent(parent_pid: int) -> None:
+    """End this process once ``parent_pid`` is no longer its parent (a watchdog thread)."""
 
     def watch() -> None:
         while os.getppid() == parent_pid:
@@ -503,8 +509,13 @@ class _SlurmTask:
     fn: Callable[[Any], Any]
     key_digest: str | None
     """:func:`_key_digest` of the driver: the job must see the same ``EAA_STORE_KEY``"""
+    local: bool = False
+    """a job of submitit's local cluster: it ends with the controller process that started it
+    (so that :meth:`SlurmExecutor.close` can stop it even where SIGINT is ignored)"""
 
     def __call__(self, task: Any) -> Any:
+        if self.local:
+            _exit_with_parent(os.getppid())
         try:
             if _key_digest() != self.key_digest:
                 raise EaaError(
@@ -524,6 +535,10 @@ class _SlurmTask:
             except Exception:
                 exc = RuntimeError(f"{type(exc).__name__}: {exc}")
             return _Raised(exc, trace)
+
+
+LOCAL_CANCEL_WAIT_S = 3.0
+"""how long :meth:`SlurmExecutor.close` waits for a cancelled local job before killing it"""
 
 
 class SlurmExecutor(_MapMixin):
@@ -558,7 +573,7 @@ class SlurmExecutor(_MapMixin):
             raise ConfigError(
                 f"--slurm-option: submitit refused the parameters ({first})"
             ) from None
-        self._task = _SlurmTask(fn, _key_digest())
+        self._task = _SlurmTask(fn, _key_digest(), local=config.cluster == "local")
         self._jobs: dict[str, Any] = {}
         self._refused: list[tuple[str, Any]] = []
         logger.info("submitit %s jobs; logs in %s", config.cluster, self.folder)
@@ -613,10 +628,25 @@ class SlurmExecutor(_MapMixin):
         )
 
     def close(self) -> None:
-        """Cancel the jobs still queued or running."""
-        for job in self._jobs.values():
+        """Cancel the jobs still queued or running.
+
+        A local job is sent SIGINT (submitit's cancel); one still running after
+        :data:`LOCAL_CANCEL_WAIT_S` (its controller inherited an ignored SIGINT, as under
+        ``nohup`` or a background shell) has its controller killed, and the job, which watches
+        its controller, ends with it.
+        """
+        jobs = list(self._jobs.values())
+        for job in jobs:
             if self.config.cluster != "slurm" or not job.done():  # scancel on a finished job
                 job.cancel(check=False)  # would complain on stderr
+        if self.config.cluster == "local":
+            deadline = time.monotonic() + LOCAL_CANCEL_WAIT_S
+            while any(not job.done() for job in jobs) and time.monotonic() < deadline:
+                time.sleep(0.1)
+            for job in jobs:
+                if not job.done():  # a local job's id is its controller's pid
+                    with contextlib.suppress(ProcessLookupError, ValueError):
+                        os.kill(int(job.job_id), signal.SIGKILL)
         self._jobs.clear()
         self._refused.clear()
 
