@@ -217,6 +217,26 @@ def _eaa(env: dict[str, str], store: Path, *args: str) -> dict:
     return result
 
 
+def test_the_example_package_registers_an_env_that_passes_the_contract(example_env) -> None:
+    """The example's entry point registers corridor-v0, and the env passes PettingZoo's checker
+    and eaa's array path (the full worked example is the slow test below)."""
+    code = (
+        "from pettingzoo.test import parallel_api_test\n"
+        "from eaa_cli.envs import make, spec\n"
+        "env = make('corridor-v0')\n"
+        "parallel_api_test(env, num_cycles=100)\n"
+        "obs, masks = env.reset_arrays(seed=1)\n"
+        "assert obs.shape == (1, env.obs_dim) and masks.tolist() == [[1, 1, 1]]\n"
+        "print(spec('corridor-v0').learner, len(env.feature_names), env.state().shape)\n"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], env=example_env, capture_output=True, text=True, timeout=120
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines()[-1].split() == ["coma", "9", "(9,)"]  # after the checker's line
+
+
+@pytest.mark.slow
 def test_the_worked_example_a_torch_policy_advises_a_student_that_learns(
     example_env, tmp_path
 ) -> None:
