@@ -126,7 +126,7 @@ def _train(
     return clock
 
 
-def _time_run(
+def time_run(
     store, teacher, tree, episodes, seed, logged: bool, heuristic: str
 ) -> tuple[float, int]:
     env, t, s, _ = _setup(store, teacher, tree, seed, heuristic)
@@ -213,11 +213,11 @@ def main() -> None:
     # --- 2. logging overhead on identical early runs
     off, on, n_events = [], [], 0
     for _ in range(args.repeats):
-        elapsed, _ = _time_run(
+        elapsed, _ = time_run(
             store, teacher, tree, args.episodes, args.seed, logged=False, heuristic=args.heuristic
         )
         off.append(elapsed)
-        elapsed, n_events = _time_run(
+        elapsed, n_events = time_run(
             store, teacher, tree, args.episodes, args.seed, logged=True, heuristic=args.heuristic
         )
         on.append(elapsed)
