@@ -8,18 +8,16 @@ contents, not their path.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import torch
 
 from eaa_cli.envs import make, spec
 from eaa_cli.errors import ConfigError
-from eaa_cli.learners.coma import ComaLearner, evaluate
-from eaa_cli.seeding import child_seed, single_threaded
-from eaa_cli.stages.teachers import write_teacher_files
+from eaa_cli.learners.coma import ComaLearner
+from eaa_cli.seeding import single_threaded
+from eaa_cli.stages.teachers import store_imported_teacher, write_teacher_files
 from eaa_cli.store import ArtifactStore, Manifest, file_sha256
 
 __all__ = ["ImportLegacyConfig", "import_legacy_teacher"]
@@ -97,36 +95,19 @@ def import_legacy_teacher(
         "eval_episodes": config.eval_episodes,
         "seed": config.seed,
     }
-    started = time.perf_counter()
-    with store.build(
-        kind="teacher",
+    return store_imported_teacher(
+        store,
         stage="import-legacy-teacher",
-        config=hashed,
-        inputs=[],
+        hashed=hashed,
+        env=env,
+        policy=learner,
+        write=lambda out: write_teacher_files(
+            out, learner, env=env, env_id=config.env, env_overrides={}
+        ),
+        eval_episodes=config.eval_episodes,
         seed=config.seed,
-        command=command or [],
+        source=str(path),
         name=name,
         force=force,
-    ) as build:
-        if not build.reused:
-            write_teacher_files(
-                build.dir,
-                learner,
-                env=env,
-                env_id=config.env,
-                env_overrides={},
-            )
-            returns = evaluate(
-                env,
-                learner,
-                n_episodes=config.eval_episodes,
-                seed=child_seed(config.seed, "evaluate"),
-                greedy=True,
-            )
-            build.metrics = {
-                "final_eval_mean": float(np.mean(returns)),
-                "final_eval_std": float(np.std(returns)),
-                "source": str(path),
-            }
-            build.wall_time_s = time.perf_counter() - started
-    return store.finish(build, name)
+        command=command,
+    )

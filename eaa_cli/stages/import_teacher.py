@@ -14,19 +14,20 @@ reset state before anything is written, so a policy of the wrong shape is refuse
 from __future__ import annotations
 
 import json
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from eaa_cli.envs import make, spec
 from eaa_cli.errors import ConfigError, check_int
 from eaa_cli.learners.exported import LEARNER_NAME, ExportedPolicy
-from eaa_cli.learners.policy import evaluate
 from eaa_cli.seeding import child_seed, single_threaded
-from eaa_cli.stages.teachers import EXPORTED_POLICY_FILE, INFO_FILE, env_info
+from eaa_cli.stages.teachers import (
+    EXPORTED_POLICY_FILE,
+    INFO_FILE,
+    env_info,
+    store_imported_teacher,
+)
 from eaa_cli.store import ArtifactStore, Manifest
 
 __all__ = ["ImportTeacherConfig", "import_teacher"]
@@ -91,33 +92,23 @@ def import_teacher(
         "eval_episodes": config.eval_episodes,
         "seed": config.seed,
     }
-    started = time.perf_counter()
-    with store.build(
-        kind="teacher",
+
+    def write(out: Path) -> None:
+        policy.save(out / EXPORTED_POLICY_FILE)
+        info = {"env": config.env, "env_overrides": {}, "learner": LEARNER_NAME, **env_info(env)}
+        (out / INFO_FILE).write_text(json.dumps(info, indent=1, sort_keys=True))
+
+    return store_imported_teacher(
+        store,
         stage="import-teacher",
-        config=hashed,
-        inputs=[],
+        hashed=hashed,
+        env=env,
+        policy=policy,
+        write=write,
+        eval_episodes=config.eval_episodes,
         seed=config.seed,
-        command=command or [],
+        source=str(path),
         name=name,
         force=force,
-    ) as build:
-        if not build.reused:
-            policy.save(build.dir / EXPORTED_POLICY_FILE)
-            info = {"env": config.env, "env_overrides": {}, "learner": LEARNER_NAME}
-            info.update(env_info(env))
-            (build.dir / INFO_FILE).write_text(json.dumps(info, indent=1, sort_keys=True))
-            returns = evaluate(
-                env,
-                policy,
-                n_episodes=config.eval_episodes,
-                seed=child_seed(config.seed, "evaluate"),
-                greedy=True,
-            )
-            build.metrics = {
-                "final_eval_mean": float(np.mean(returns)),
-                "final_eval_std": float(np.std(returns)),
-                "source": str(path),
-            }
-            build.wall_time_s = time.perf_counter() - started
-    return store.finish(build, name)
+        command=command,
+    )

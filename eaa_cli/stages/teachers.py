@@ -14,10 +14,13 @@ are one config dataclass (:data:`LEARNER_CONFIGS`), and the config's type picks 
 from __future__ import annotations
 
 import json
+import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from eaa_cli.envs import make, spec
@@ -25,8 +28,10 @@ from eaa_cli.errors import ConfigError
 from eaa_cli.learners.coma import ComaConfig, ComaLearner
 from eaa_cli.learners.exported import LEARNER_NAME as EXPORTED
 from eaa_cli.learners.exported import ExportedPolicy
+from eaa_cli.learners.policy import evaluate as policy_evaluate
 from eaa_cli.learners.ppo import PPOConfig, PPOLearner
 from eaa_cli.learners.sarsa import SarsaConfig, SarsaLearner
+from eaa_cli.seeding import child_seed
 from eaa_cli.store import ArtifactStore, Manifest
 
 __all__ = [
@@ -40,6 +45,7 @@ __all__ = [
     "learner_from_info",
     "make_learner",
     "env_info",
+    "store_imported_teacher",
     "POLICY_FILE",
     "INFO_FILE",
     "EXPORTED_POLICY_FILE",
@@ -204,3 +210,53 @@ def load_teacher(store: ArtifactStore, ref: str) -> LoadedTeacher:
         env_overrides=dict(info.get("env_overrides", {})),
         manifest=manifest,
     )
+
+
+def store_imported_teacher(
+    store: ArtifactStore,
+    *,
+    stage: str,
+    hashed: dict[str, Any],
+    env: Any,
+    policy: Any,
+    write: Callable[[Path], None],
+    eval_episodes: int,
+    seed: int,
+    source: str,
+    name: str | None,
+    force: bool,
+    command: list[str] | None,
+) -> Manifest:
+    """Store a teacher that was not trained here (``import-legacy-teacher``, ``import-teacher``).
+
+    ``hashed`` is the config the id hashes, ``write(build_dir)`` writes the teacher's files, and
+    the metrics get a greedy evaluation of ``policy`` (a step policy) in ``env`` over
+    ``eval_episodes`` episodes seeded by ``seed``, and the ``source`` it came from.
+    """
+    started = time.perf_counter()
+    with store.build(
+        kind="teacher",
+        stage=stage,
+        config=hashed,
+        inputs=[],
+        seed=seed,
+        command=command or [],
+        name=name,
+        force=force,
+    ) as build:
+        if not build.reused:
+            write(build.dir)
+            returns = policy_evaluate(
+                env,
+                policy,
+                n_episodes=eval_episodes,
+                seed=child_seed(seed, "evaluate"),
+                greedy=True,
+            )
+            build.metrics = {
+                "final_eval_mean": float(np.mean(returns)),
+                "final_eval_std": float(np.std(returns)),
+                "source": source,
+            }
+            build.wall_time_s = time.perf_counter() - started
+    return store.finish(build, name)
