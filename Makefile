@@ -9,9 +9,12 @@ STAMP := $(VENV)/.eaa-installed
 # the mypyc build of the HFO simulator core, redone when its source changes (optional: without a
 # C compiler the pure-Python source runs; see eaa_cli/envs/hfo/native.py)
 NATIVE := $(VENV)/.eaa-native
+# the demo: Fig. 4's 4-room setting (no rubble), a teacher seed that reaches 10.0, and students
+# long enough for the EAA student's own network to learn the task
+DEMO_ENV ?= usar-4room-norubble
 DEMO_EPISODES ?= 16000
-DEMO_SEED ?= 2
-DEMO_ADVISE_EPISODES ?= 500
+DEMO_SEED ?= 3
+DEMO_ADVISE_EPISODES ?= 3000
 # Figures: `make reproduce-figures SCALE=quick JOBS=2`; scales are in pipelines/scales.toml.
 SCALE ?= paper
 JOBS ?= $(shell nproc 2>/dev/null || echo 1)
@@ -82,9 +85,9 @@ bench: $(NATIVE)
 	$(BIN)/python benchmarks/bench_hfo.py
 
 demo: $(NATIVE)
-	$(BIN)/eaa train-teacher --env usar-4room --episodes $(DEMO_EPISODES) --seed $(DEMO_SEED) --name demo-teacher
-	$(BIN)/eaa evaluate demo-teacher --env usar-4room --episodes 300
-	@$(BIN)/eaa evaluate demo-teacher --env usar-4room --episodes 300 --json | $(BIN)/python -c \
+	$(BIN)/eaa train-teacher --env $(DEMO_ENV) --episodes $(DEMO_EPISODES) --seed $(DEMO_SEED) --name demo-teacher
+	$(BIN)/eaa evaluate demo-teacher --env $(DEMO_ENV) --episodes 300
+	@$(BIN)/eaa evaluate demo-teacher --env $(DEMO_ENV) --episodes 300 --json | $(BIN)/python -c \
 		"import json, sys; m = json.load(sys.stdin)['mean_return']; print(f'demo teacher: greedy mean {m:.2f} over 300 episodes: ' + ('reached 9.5' if m >= 9.5 else 'BELOW 9.5: the advised runs below learn from a weaker teacher'))"
 	$(BIN)/eaa distill --teacher demo-teacher --seed 0 --name demo-tree
 	$(BIN)/eaa trees show demo-tree --agent medic
@@ -94,7 +97,7 @@ demo: $(NATIVE)
 		--episodes $(DEMO_ADVISE_EPISODES) --budget 2000 --seed 0 --name demo-advise-aa
 	$(BIN)/eaa logs summary demo-advise
 	$(BIN)/eaa plot curves demo-advise demo-advise-aa --out demo-curves.png \
-		--title "usar-4room, mistake correcting: EAA vs AA (budget 2000)"
+		--title "$(DEMO_ENV), mistake correcting: EAA vs AA (budget 2000)"
 
 # Every figure: build the missing cells of all pipelines in one sweep (shared cells once), then
 # draw each figure from the store into artifacts/figures/<fig>-<scale>.{png,pdf,csv}.
