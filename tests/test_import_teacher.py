@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -182,6 +183,8 @@ def test_an_env_names_its_learner(monkeypatch) -> None:
 def example_env(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
     """The example package pip-installed into a folder on PYTHONPATH (its entry point included)."""
     site = tmp_path_factory.mktemp("site")
+    source = tmp_path_factory.mktemp("src") / EXAMPLE.name  # pip builds in the source folder
+    shutil.copytree(EXAMPLE, source)
     done = subprocess.run(
         [
             sys.executable,
@@ -193,7 +196,7 @@ def example_env(tmp_path_factory: pytest.TempPathFactory) -> dict[str, str]:
             "--no-build-isolation",
             "--target",
             str(site),
-            str(EXAMPLE),
+            str(source),
         ],
         capture_output=True,
         text=True,
