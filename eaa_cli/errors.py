@@ -27,6 +27,7 @@ __all__ = [
     "is_int",
     "is_real",
     "check_int",
+    "first_line",
 ]
 
 
@@ -82,3 +83,10 @@ def check_int(name: str, value: object, *, minimum: int = 1, optional: bool = Fa
     if not is_int(value) or value < minimum:
         none = " or None" if optional else ""
         raise ConfigError(f"'{name}' must be an int >= {minimum}{none}; got {value!r}.")
+
+
+def first_line(exc: BaseException) -> str:
+    """The first non-empty line of an exception's message, or its type name when it has none
+    (a third-party error quoted inside a one-line error)."""
+    text = str(exc).strip()
+    return text.splitlines()[0] if text else type(exc).__name__

@@ -40,7 +40,7 @@ from eaa_cli.cli import (
     teachers,
     trees,
 )
-from eaa_cli.cli.common import console, err_console
+from eaa_cli.cli.common import console, err_console, usage_error
 from eaa_cli.errors import EaaError
 from eaa_cli.numerics import kernel_mode
 from eaa_cli.pipelines import PAPER_FIGURES
@@ -179,8 +179,7 @@ def _main(
     try:
         kernel_mode()
     except ValueError as exc:  # checked before any work (eaa_cli pinned nothing)
-        err_console.print(f"error: {exc}", markup=False, highlight=False, soft_wrap=True)
-        raise typer.Exit(code=2) from None
+        usage_error(str(exc))
     ctx.obj = {"store": store}
 
 

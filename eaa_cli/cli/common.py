@@ -51,6 +51,7 @@ __all__ = [
     "SlurmFolderOpt",
     "SlurmOptionOpt",
     "slurm_config",
+    "usage_error",
     "ScaleOpt",
     "family_defaults_help",
     "open_store",
@@ -143,6 +144,13 @@ SlurmFolderOpt = Annotated[
 ]
 
 
+def usage_error(message: str) -> NoReturn:
+    """Print ``error: message`` on stderr and exit with code 2 (a usage error, found before any
+    work)."""
+    err_console.print(f"error: {message}", markup=False, highlight=False, soft_wrap=True)
+    raise typer.Exit(code=2)
+
+
 def slurm_config(
     executor: SweepExecutor,
     cluster: SlurmClusterChoice | None,
@@ -153,10 +161,6 @@ def slurm_config(
     work: a bad ``--slurm-option``, no ``sbatch``, or a SLURM option with another executor is a
     usage error (one line, exit 2); a missing submitit is a user error (exit 1)."""
     from eaa_cli.stages.executors import SlurmConfig, check_slurm, parse_slurm_options
-
-    def usage_error(message: str) -> NoReturn:
-        err_console.print(f"error: {message}", markup=False, highlight=False, soft_wrap=True)
-        raise typer.Exit(code=2)
 
     if executor != SweepExecutor.slurm:
         given = [

@@ -28,9 +28,11 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from eaa_cli.errors import ConfigError
+from eaa_cli.errors import ConfigError, first_line
 
 __all__ = ["LEARNER_NAME", "ExportedPolicy"]
+
+_EXPORT = "torch.export.save(torch.export.export(policy, (obs,)), 'p.pt2')"
 
 LEARNER_NAME = "exported"
 """the ``learner`` a ``teacher.json`` names for an imported ``torch.export`` policy"""
@@ -42,7 +44,7 @@ class ExportedPolicy:
     Parameters
     ----------
     program : the loaded ``torch.export.ExportedProgram``
-    n_agents, obs_dim, n_actions : the env's sizes; every call is checked against them
+    n_agents, obs_dim, n_actions : the env's sizes (:meth:`check` tests the program against them)
 
     Raises
     ------
@@ -64,7 +66,7 @@ class ExportedPolicy:
         ------
         ConfigError : the file is not a ``torch.export`` program.
         """
-        fix = "save the policy with torch.export.save(torch.export.export(policy, (obs,)), 'p.pt2')"
+        fix = f"save the policy with {_EXPORT}"
         if not zipfile.is_zipfile(path):  # torch.export would log a traceback before raising
             raise ConfigError(f"{path} is not a torch.export program (not a zip archive); {fix}")
         with zipfile.ZipFile(path) as archive:
@@ -72,17 +74,16 @@ class ExportedPolicy:
         if any("/code/__torch__/" in n for n in names):
             raise ConfigError(
                 f"{path} is a TorchScript file (torch.jit is deprecated); export the module "
-                f"instead: {fix.removeprefix('save the policy with ')}"
+                f"instead: {_EXPORT}"
             )
         quiet = logging.getLogger("torch.export")
         level = quiet.level
         quiet.setLevel(logging.CRITICAL)
         try:
             program = torch.export.load(str(path))
-        except Exception as exc:  # a TorchScript file, a damaged archive: user input, not a bug
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        except Exception as exc:  # a damaged archive: user input, not a bug
             raise ConfigError(
-                f"{path} is not a torch.export program ({first[:120]}); {fix}"
+                f"{path} is not a torch.export program ({first_line(exc)[:120]}); {fix}"
             ) from None
         finally:
             quiet.setLevel(level)
@@ -137,10 +138,9 @@ class ExportedPolicy:
         try:
             logits = self.step_logits(obs)
         except Exception as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise ConfigError(
-                f"the policy {source} does not accept {want} ({first[:160]}); export it with an "
-                f"example input of that shape"
+                f"the policy {source} does not accept {want} ({first_line(exc)[:160]}); export it "
+                "with an example input of that shape"
             ) from None
         shape = (self.n_agents, self.n_actions)
         if tuple(logits.shape) != shape:

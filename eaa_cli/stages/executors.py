@@ -51,7 +51,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any, Literal, Protocol
 
-from eaa_cli.errors import ConfigError, DependencyMissingError, EaaError
+from eaa_cli.errors import ConfigError, DependencyMissingError, EaaError, first_line
 from eaa_cli.store import KEY_ENV
 
 __all__ = [
@@ -385,10 +385,9 @@ class SlurmConfig:
             raise ConfigError(
                 f"'cluster' must be one of {', '.join(SLURM_CLUSTERS)}; got {self.cluster!r}."
             )
-        if isinstance(self.timeout_min, bool) or not isinstance(self.timeout_min, int):
-            raise ConfigError(f"'timeout_min' must be an int >= 1; got {self.timeout_min!r}.")
-        if self.timeout_min < 1:
-            raise ConfigError(f"'timeout_min' must be an int >= 1; got {self.timeout_min!r}.")
+        timeout = self.timeout_min
+        if isinstance(timeout, bool) or not isinstance(timeout, int) or timeout < 1:
+            raise ConfigError(f"'timeout_min' must be an int >= 1; got {timeout!r}.")
         if not self.job_name:
             raise ConfigError("'job_name' must be a non-empty string; got ''.")
         for key, _ in self.options:
@@ -569,9 +568,8 @@ class SlurmExecutor(_MapMixin):
         try:
             self._executor.update_parameters(**config.parameters())
         except (ValueError, NameError, TypeError, AssertionError) as exc:
-            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise ConfigError(
-                f"--slurm-option: submitit refused the parameters ({first})"
+                f"--slurm-option: submitit refused the parameters ({first_line(exc)})"
             ) from None
         self._task = _SlurmTask(fn, _key_digest(), local=config.cluster == "local")
         self._jobs: dict[str, Any] = {}
