@@ -11,6 +11,7 @@ from __future__ import annotations
 import shutil
 from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import Any
 
 import pytest
 from typer.testing import CliRunner, Result
@@ -62,3 +63,24 @@ def tiny_teacher_store(
     root = tmp_path_factory.mktemp("store")
     shutil.copytree(tiny_teacher_root, root, dirs_exist_ok=True)
     return ArtifactStore(root)
+
+
+class ActionRecorder:
+    """An env whose ``step_arrays`` calls are recorded: ``actions`` holds each joint action."""
+
+    def __init__(self, env: Any) -> None:
+        self.env = env
+        self.actions: list[tuple[int, ...]] = []
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.env, name)
+
+    def step_arrays(self, actions: Any) -> Any:
+        self.actions.append(tuple(int(a) for a in actions))
+        return self.env.step_arrays(actions)
+
+
+@pytest.fixture(scope="session")
+def action_recorder() -> type[ActionRecorder]:
+    """:class:`ActionRecorder`, to wrap an env with."""
+    return ActionRecorder

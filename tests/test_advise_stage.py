@@ -329,7 +329,7 @@ def test_sigterm_stops_advise_cleanly(store: ArtifactStore) -> None:
 def test_the_deployed_student_follows_its_internal_model_as_the_decay_lets_it(store) -> None:
     """With γ = 0 the student reuses in its first training episode only; from then on the
     deployed student is its policy, at every evaluation point and in `eaa evaluate`."""
-    from eaa_cli.advising.student import run_eval_episode
+    from eaa_cli.advising.evaluation import run_eval_episode
     from eaa_cli.envs import make
     from eaa_cli.seeding import child_seed
     from eaa_cli.stages.advise import load_run
@@ -367,3 +367,48 @@ def test_the_deployed_student_follows_its_internal_model_as_the_decay_lets_it(st
     assert evaluate_artifact(store, kept.id, n_episodes=8, seed=3).returns == returns(
         kept_run, deployed=True
     )
+
+
+@pytest.mark.parametrize("reuse_decay", [None, 0.99])
+def test_eval_games_stepped_together_are_the_episodes_played_one_at_a_time(
+    store: ArtifactStore, reuse_decay: float | None, action_recorder
+) -> None:
+    """The batched COMA evaluation gives every seed the return and length of its own episode,
+    for the policy and the deployed student, with and without the follow coins (γ < 1)."""
+    from eaa_cli.advising.evaluation import run_eval_episode, run_eval_team_games
+    from eaa_cli.envs import make
+    from eaa_cli.seeding import child_seed
+    from eaa_cli.stages.advise import load_run
+
+    kw = {} if reuse_decay is None else {"reuse_decay": reuse_decay}
+    run = load_run(store, _run(store, heuristic="early", budget=150, **kw).id)
+    assert run.student.model_sizes[0] > 0
+    follow = run.follow
+    if reuse_decay is not None:
+        assert follow is not None and 0.0 < min(follow) < 1.0
+    seeds = [child_seed(5, "eval", k) for k in range(12)]
+    played = {}
+    for deployed in (False, True):
+        alone = []
+        for s in seeds:
+            one = action_recorder(make(run.env_id, **run.env_overrides))
+            res = run_eval_episode(one, run.student, seed=s, deployed=deployed, follow=follow)
+            alone.append((res.episode_return, res.length, one.actions))
+        envs = [action_recorder(make(run.env_id, **run.env_overrides)) for _ in seeds]
+        together = run_eval_team_games(envs, run.student, seeds, deployed=deployed, follow=follow)
+        assert [(r, n, e.actions) for (r, n), e in zip(together, envs, strict=True)] == alone
+        played[deployed] = alone
+    assert played[True] != played[False]  # the internal model changes some actions
+
+
+def test_eval_games_refuse_mismatched_inputs(store: ArtifactStore) -> None:
+    from eaa_cli.advising.evaluation import run_eval_team_games
+    from eaa_cli.envs import make
+    from eaa_cli.stages.advise import load_run
+
+    run = load_run(store, _run(store, heuristic="early", budget=150).id)
+    env = make(run.env_id, **run.env_overrides)
+    with pytest.raises(ValueError, match="one env per seed"):
+        run_eval_team_games([env], run.student, [1, 2], deployed=True)
+    with pytest.raises(ValueError, match="one follow probability per agent"):
+        run_eval_team_games([env], run.student, [1], deployed=True, follow=[0.5])

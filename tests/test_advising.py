@@ -5,12 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from eaa_cli.advising.evaluation import run_eval_episode
 from eaa_cli.advising.heuristics import HeuristicConfig, make_heuristic
 from eaa_cli.advising.student import (
     METHODS,
     Student,
     StudentConfig,
-    run_eval_episode,
     run_training_episode,
 )
 from eaa_cli.advising.teacher import Teacher, explanation_reason

@@ -14,8 +14,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from eaa_cli.advising.evaluation import run_eval_episode, run_eval_games
 from eaa_cli.advising.heuristics import HeuristicConfig, make_heuristic
-from eaa_cli.advising.student import METHODS, Student, run_eval_episode, run_eval_games
+from eaa_cli.advising.student import METHODS, Student
 from eaa_cli.advising.teacher import Teacher
 from eaa_cli.envs import make, make_vec
 from eaa_cli.errors import ConfigError

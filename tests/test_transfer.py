@@ -344,3 +344,32 @@ def test_legacy_eval_gives_free_advice_only_where_reflection_accepts_it(
     assert m.config["legacy_eval"] is True
     with pytest.raises(ConfigError, match="'legacy_eval' evaluates with the teacher's advice"):
         TransferConfig(target_env=TARGET, method="scratch", legacy_eval=True)
+
+
+def test_eval_games_stepped_together_reflect_as_the_episodes_one_at_a_time(
+    store: ArtifactStore, action_recorder
+) -> None:
+    """In the target env, a deployed student that reflects on its stored branches (EAA Explore)
+    takes the same actions in its evaluation episodes batched as one at a time."""
+    from eaa_cli.advising.evaluation import run_eval_episode, run_eval_team_games
+    from eaa_cli.seeding import child_seed
+    from eaa_cli.stages.advise import load_run
+
+    student = load_run(store, store.resolve("src-eaa").id).student
+    assert min(student.model_sizes) > 0
+    seeds = [child_seed(9, "eval", k) for k in range(16)]
+    played = {}
+    for reflect in (False, True):
+        env = make(TARGET)
+        student.reflection = Reflection(FeatureShift.between(make(SOURCE), env), env)
+        student.reflect_reuse = reflect
+        alone = []
+        for s in seeds:
+            one = action_recorder(make(TARGET))
+            res = run_eval_episode(one, student, seed=s, deployed=True)
+            alone.append((res.episode_return, res.length, one.actions))
+        envs = [action_recorder(make(TARGET)) for _ in seeds]
+        together = run_eval_team_games(envs, student, seeds, deployed=True)
+        assert [(r, n, e.actions) for (r, n), e in zip(together, envs, strict=True)] == alone
+        played[reflect] = alone
+    assert played[True] != played[False]  # reflection changes some actions

@@ -22,10 +22,8 @@ PPO fills its rollout buffer and updates whenever the buffer is full. Methods (:
 explanation, no memory; spec §7.1), ``ltt`` (the same step as ``aa``, with the learned Learn to
 Teach policy as the teacher's heuristic) and ``none`` (no teacher).
 
-Evaluation (:func:`run_eval_episode`) is clean and greedy, with no teacher and no budget: the
-*deployed* student (internal model, else its policy) or the *policy* alone. ``legacy`` evaluation
-reproduces the original's mixed protocol (teacher advising for free while budget remains, the
-internal model, actions sampled at ε = 0; spec §9.3).
+Evaluation (clean and greedy, or the original's protocol) is in
+:mod:`eaa_cli.advising.evaluation`.
 
 Reads and writes nothing; events go to the ``log`` callback the stage passes (None = no logging).
 """
@@ -33,7 +31,7 @@ Reads and writes nothing; events go to the ``log`` callback the stage passes (No
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -46,9 +44,7 @@ from eaa_cli.advising.teacher import Teacher
 from eaa_cli.errors import ConfigError, is_int
 from eaa_cli.events import Advice, ExplanationEvent, Reject, Reuse
 from eaa_cli.events import Condition as EventCondition
-from eaa_cli.learners.policy import greedy_actions, sample_actions
 from eaa_cli.registry import Registry
-from eaa_cli.seeding import make_rng
 from eaa_cli.trees.memory import UNDECIDED, InternalModel
 from eaa_cli.trees.paths import Explanation as DecisionPath
 from eaa_cli.trees.paths import tree_inputs
@@ -63,8 +59,6 @@ __all__ = [
     "Student",
     "EpisodeResult",
     "run_training_episode",
-    "run_eval_episode",
-    "run_eval_games",
     "reflect_on_teacher",
 ]
 
@@ -667,161 +661,3 @@ def reflect_on_teacher(
         path = teacher.tree.trees[agent_idx].explain_one(x[agent_idx])
         tested = tuple(c.feature_name for c in path.conditions)
     return reflection.check(agent_idx, obs_row, tested)
-
-
-def run_eval_episode(
-    env: Any,
-    student: Student,
-    *,
-    seed: int,
-    deployed: bool,
-    teacher: Teacher | None = None,
-    rng: np.random.Generator | None = None,
-    follow: Sequence[float] | None = None,
-) -> EpisodeResult:
-    """One evaluation episode; no learning, no budget use, no storing.
-
-    ``follow`` (per agent, default 1 each) is the probability that a decided internal-model
-    action is taken (:meth:`Student.follow_probabilities`: the reuse decay γ); the coins come from
-    the episode's own stream, drawn only where a probability is below 1.
-
-    ``deployed`` uses the advice memory of a memory-based method where its rule reuses (no
-    asking, nothing changes), or the internal model where it decides (an available action) and, with
-    ``student.reflect_reuse``, where reflection does not reject the branch; else the greedy
-    policy; otherwise the greedy policy alone. With ``teacher`` (and ``rng``) it is the original's
-    mixed protocol instead: internal model, else the teacher's free advice while budget remains
-    (the heuristic is still called, so its counters advance as in the original), else an action
-    sampled at ε = 0.
-    """
-    learner = student.learner
-    limit = int(env.config.episode_limit)
-    n = learner.n_agents
-    models = student.models if (deployed or teacher is not None) else None
-    legacy = teacher is not None
-    reflection = student.reflection
-    reflect = reflection is not None and student.reflect_reuse  # the deployed student reflects
-    memory = student.reuse if deployed and not legacy else None
-    reuse_rng = make_rng(seed, "eval-reuse") if memory is not None else None
-    follow_p = [1.0] * n if follow is None else [float(p) for p in follow]
-    assert len(follow_p) == n, f"need one follow probability per agent; got {follow_p}"
-    follow_rng = make_rng(seed, "eval-follow") if min(follow_p) < 1.0 else None
-    needs_x = models is not None or (teacher is not None and teacher.tree is not None)
-    obs, masks = env.reset_arrays(seed)
-    learner.start_episode()
-    if teacher is not None:  # legacy
-        assert rng is not None, "the legacy evaluation samples actions; pass an rng"
-        teacher.start_episode()
-    prev = np.full(n, -1, dtype=np.int64)
-    episode_return, terminated, t = 0.0, False, 0
-    while t < limit:
-        logits = learner.step_logits(obs)
-        if legacy:
-            assert rng is not None  # checked above
-            actions = sample_actions(logits, masks, 0.0, rng)
-        else:
-            actions = greedy_actions(logits, masks)
-        x = (
-            tree_inputs(obs, prev, t, n_actions=student.n_actions, mode=student.input_mode)
-            if needs_x
-            else None
-        )
-        if teacher is not None:  # legacy
-            teacher.observe(obs, masks, x, student_logits=logits)
-        proposal = actions.copy()
-        for i in range(n):
-            if memory is not None:  # the deployed memory baseline: reuse, never ask
-                assert reuse_rng is not None  # made with the memory
-                action = memory.decide(
-                    i,
-                    memory.key(obs[i]),
-                    training=False,
-                    rng=reuse_rng,
-                    budget_left=1,
-                    mask=masks[i],
-                )
-                if action is not None:
-                    actions[i] = action
-                continue
-            if models is not None:
-                assert x is not None  # needs_x
-                action, _, eid = models[i].decide_one(x[i])
-                if (
-                    action != UNDECIDED
-                    and masks[i, action] > 0
-                    and not (
-                        reflect
-                        and reflection is not None  # reflect needs a reflection
-                        and reflection.check(i, obs[i], models[i].path_feature_names(eid))
-                        is not None
-                    )
-                    and (follow_rng is None or follow_rng.random() < follow_p[i])
-                ):
-                    actions[i] = action
-                    continue
-            if teacher is not None and teacher.budget_of(i) > 0:  # legacy
-                if (
-                    reflection is not None
-                    and reflect_on_teacher(reflection, teacher, i, obs[i], x) is not None
-                ):
-                    continue  # rejected as in training: the teacher is not consulted
-                advice = teacher.advise(
-                    i,
-                    student_action=int(proposal[i]),
-                    tree_input=None if x is None else x[i],
-                    training=False,
-                )
-                if advice is not None:
-                    actions[i] = advice.action
-        learner.record_actions(actions)
-        if teacher is not None:  # legacy
-            teacher.record(actions)
-        obs, masks, reward, terminated, truncated, _ = env.step_arrays(actions)
-        prev = actions
-        t += 1
-        episode_return += reward
-        if terminated or truncated:
-            break
-    return EpisodeResult(
-        batch=None, episode_return=float(episode_return), length=t, terminated=bool(terminated)
-    )
-
-
-def run_eval_games(
-    vec: Any, student: Student, seeds: list[int], *, deployed: bool
-) -> list[tuple[float, int]]:
-    """Clean greedy evaluation episodes of a single-agent student, played at once on ``vec``.
-
-    Game k of the vectorised env ``vec`` (``len(seeds)`` games) is reset with ``seeds[k]``; the
-    episodes are those of :func:`run_eval_episode` with the same seeds and ``deployed`` (the
-    internal model where it decides, else the greedy policy), stepped together: one batched
-    forward pass and one batched internal-model query per step. The learner needs a batched
-    ``policy(obs) -> (logits, values)`` (PPO). Returns (return, length) per seed.
-    """
-    learner = student.learner
-    n = len(seeds)
-    assert learner.n_agents == 1, "batched evaluation is for single-agent students"
-    assert vec.n_games == n, f"the vector env has {vec.n_games} games for {n} seeds"
-    model = student.models[0] if (deployed and student.models is not None) else None
-    all_actions = np.ones((n, learner.n_actions), dtype=np.int8)
-    obs = vec.reset([int(s) for s in seeds])
-    prev = np.full((n, 1), -1, dtype=np.int64)
-    returns = np.zeros(n, dtype=np.float64)
-    lengths = np.zeros(n, dtype=np.int64)
-    running = np.ones(n, dtype=bool)
-    t = 0
-    while running.any():
-        logits, _ = learner.policy(obs)
-        actions = greedy_actions(logits, all_actions)
-        if model is not None:
-            x = tree_inputs(
-                obs[:, None, :], prev, t, n_actions=student.n_actions, mode=student.input_mode
-            )[:, 0, :]
-            decided, _ = model.decide(x)
-            actions = np.where(decided != UNDECIDED, decided, actions)
-        obs, reward, terminated, truncated = vec.step(actions)
-        returns += np.where(running, reward, 0.0)
-        lengths += running
-        running &= ~(np.asarray(terminated, bool) | np.asarray(truncated, bool))
-        prev = actions[:, None]
-        t += 1
-    return [(float(r), int(k)) for r, k in zip(returns, lengths, strict=True)]

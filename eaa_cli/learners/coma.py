@@ -70,16 +70,17 @@ from typing import Any, Literal, TypedDict
 import numpy as np
 import torch
 from numpy.typing import NDArray
-from scipy.special import expit
 from torch import nn
 
 from eaa_cli.errors import ConfigError, is_real
 from eaa_cli.learners.coma_nets import (
     Activations,
+    ActorGames,
     ComaActor,
     ComaCritic,
     FlatParams,
     RMSprop,
+    RolloutWeights,
     actor_backward,
     actor_forward,
     actor_inputs,
@@ -87,6 +88,8 @@ from eaa_cli.learners.coma_nets import (
     critic_backward,
     critic_forward,
     critic_inputs,
+    gru_step,
+    rollout_weights,
 )
 from eaa_cli.learners.policy import (
     SOURCES,
@@ -411,18 +414,6 @@ class EpisodeBatch:
         return int(self.actions.shape[0])
 
 
-@dataclass
-class _RolloutWeights:
-    """Actor weights laid out for the per-step forward pass; copied at the start of each episode."""
-
-    w1_obs: NDArray[np.float32]  # (obs_dim, H)
-    b1: NDArray[np.float32]  # (n_agents, n_actions + 1, H): fc1 bias + onehot(i) + onehot(u_{t-1})
-    w_gates: NDArray[np.float32]  # (2H, 4H): [x, h] -> [r, z pre-activations | W_in x | W_hn h]
-    b_gates: NDArray[np.float32]  # (4H,)
-    w2: NDArray[np.float32]  # (H, n_actions)
-    b2: NDArray[np.float32]
-
-
 class ComaLearner:
     """A COMA team: shared recurrent actor, centralised critic and its target, two RMSprop steps.
 
@@ -489,7 +480,7 @@ class ComaLearner:
         """number of :meth:`begin_training_episode` calls (drives ε)"""
         self._epsilon = float(config.epsilon_start)
         self._version = 0  # bumped on every actor weight change; invalidates the rollout trace
-        self._weights: _RolloutWeights | None = None  # set by start_episode()
+        self._weights: RolloutWeights | None = None  # set by start_episode()
         self._trace: list[Activations] = []
         self._trace_actions: list[NDArray[np.int64]] = []
         self._trace_version = -1
@@ -522,29 +513,30 @@ class ComaLearner:
 
     def start_episode(self) -> None:
         """Reset the recurrent state (zero hidden, no last action); snapshot the actor weights."""
-        w1, b1, w_ih, w_hh, b_ih, b_hh, w2, b2 = self._actor.params
-        o, a, n, h = self.obs_dim, self.n_actions, self.n_agents, self.config.rnn_hidden_dim
-        # fc1 of the one-hot inputs is a column lookup: bias[i, u] = b1 + W[:, id i] + W[:, act u]
-        # (u = n_actions stands for "no last action", at t = 0)
-        w1_act = np.concatenate([w1[:, o : o + a].T, np.zeros((1, h), np.float32)])
-        bias = b1 + w1[:, o + a :].T[:, None, :] + w1_act[None, :, :]
-        w_gates = np.zeros((2 * h, 4 * h), dtype=np.float32)
-        w_gates[:h, : 3 * h] = w_ih.T
-        w_gates[h:, : 2 * h] = w_hh[: 2 * h].T
-        w_gates[h:, 3 * h :] = w_hh[2 * h :].T
-        b_gates = np.concatenate([b_ih[: 2 * h] + b_hh[: 2 * h], b_ih[2 * h :], b_hh[2 * h :]])
-        self._weights = _RolloutWeights(
-            w1_obs=np.ascontiguousarray(w1[:, :o].T),
-            b1=np.ascontiguousarray(bias, dtype=np.float32),
-            w_gates=w_gates,
-            b_gates=b_gates,
-            w2=np.ascontiguousarray(w2.T),
-            b2=b2.copy(),
-        )
+        n, h = self.n_agents, self.config.rnn_hidden_dim
+        self._weights = self._rollout_weights()
         self._xh = np.zeros((n, 2 * h), dtype=np.float32)  # [relu(fc1 input) | hidden state]
         self._agent_idx = np.arange(n)
-        self._last_idx = np.full(n, a, dtype=np.int64)
+        self._last_idx = np.full(n, self.n_actions, dtype=np.int64)
         self._trace, self._trace_actions, self._trace_version = [], [], self._version
+
+    def start_games(self, n_games: int) -> ActorGames:
+        """The actor over ``n_games`` episodes stepped together (greedy evaluation), on a snapshot
+        of the current weights; the learner's own episode state is left as it is."""
+        return ActorGames(
+            self._rollout_weights(),
+            n_games=int(n_games),
+            n_agents=self.n_agents,
+            n_actions=self.n_actions,
+        )
+
+    def _rollout_weights(self) -> RolloutWeights:
+        return rollout_weights(
+            self._actor.params,
+            obs_dim=self.obs_dim,
+            n_actions=self.n_actions,
+            hidden=self.config.rnn_hidden_dim,
+        )
 
     def step_logits(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
         """Actor logits for this step, ``(n_agents, obs_dim) -> (n_agents, n_actions)``.
@@ -554,20 +546,9 @@ class ComaLearner:
         """
         w = self._weights
         assert w is not None, "call start_episode() before step_logits()"
-        h = self.config.rnn_hidden_dim
-        xh = self._xh
-        x = obs @ w.w1_obs
-        x += w.b1[self._agent_idx, self._last_idx]
-        np.maximum(x, 0.0, out=x)
-        xh[:, :h] = x
-        g = xh @ w.w_gates
-        g += w.b_gates
-        rz = expit(g[:, : 2 * h])
-        n = np.tanh(g[:, 2 * h : 3 * h] + rz[:, :h] * g[:, 3 * h :])
-        h_new = n + rz[:, h:] * (xh[:, h:] - n)  # = (1 - z)·n + z·h
-        xh[:, h:] = h_new
-        self._trace.append((np.array(obs, dtype=np.float32), x, g, rz, n, h_new))
-        logits: NDArray[np.float32] = h_new @ w.w2 + w.b2
+        obs32 = np.array(obs, dtype=np.float32)
+        x, g, rz, n, h_new, logits = gru_step(w, self._xh, self._agent_idx, self._last_idx, obs32)
+        self._trace.append((obs32, x, g, rz, n, h_new))
         return logits
 
     def record_actions(self, actions: NDArray[np.int64]) -> None:

@@ -9,6 +9,7 @@ which re-exports the public names.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -30,6 +31,10 @@ __all__ = [
     "critic_backward",
     "actor_forward",
     "actor_backward",
+    "RolloutWeights",
+    "rollout_weights",
+    "gru_step",
+    "ActorGames",
     "clip_grad_norm_",
     "RMSprop",
 ]
@@ -294,6 +299,102 @@ def actor_backward(
     np.sum(d_gh2, axis=0, out=g_b_hh)
     np.matmul(d_logits2.T, hs[1:].reshape(flat, -1), out=g_w2)
     np.sum(d_logits2, axis=0, out=g_b2)
+
+
+# --- the rollout's forward pass: one step of the actor, numpy -----------------------------------
+
+
+@dataclass
+class RolloutWeights:
+    """Actor weights laid out for the per-step forward pass (a snapshot; see
+    :func:`rollout_weights`)."""
+
+    w1_obs: NDArray[np.float32]  # (obs_dim, H)
+    b1: NDArray[np.float32]  # (n_agents, n_actions + 1, H): fc1 bias + onehot(i) + onehot(u_{t-1})
+    w_gates: NDArray[np.float32]  # (2H, 4H): [x, h] -> [r, z pre-activations | W_in x | W_hn h]
+    b_gates: NDArray[np.float32]  # (4H,)
+    w2: NDArray[np.float32]  # (H, n_actions)
+    b2: NDArray[np.float32]
+
+
+def rollout_weights(p: Params, *, obs_dim: int, n_actions: int, hidden: int) -> RolloutWeights:
+    """Copy the actor's parameters ``p`` (``FlatParams.params`` order) into the step layout.
+
+    fc1 of the one-hot inputs becomes a lookup: ``b1[i, u] = b1 + W[:, id i] + W[:, act u]``
+    (``u = n_actions`` stands for "no last action", at t = 0); the GRU's two matrices become one
+    ``[x, h] @ w_gates``.
+    """
+    w1, b1, w_ih, w_hh, b_ih, b_hh, w2, b2 = p
+    o, a, h = obs_dim, n_actions, hidden
+    w1_act = np.concatenate([w1[:, o : o + a].T, np.zeros((1, h), np.float32)])
+    bias = b1 + w1[:, o + a :].T[:, None, :] + w1_act[None, :, :]
+    w_gates = np.zeros((2 * h, 4 * h), dtype=np.float32)
+    w_gates[:h, : 3 * h] = w_ih.T
+    w_gates[h:, : 2 * h] = w_hh[: 2 * h].T
+    w_gates[h:, 3 * h :] = w_hh[2 * h :].T
+    b_gates = np.concatenate([b_ih[: 2 * h] + b_hh[: 2 * h], b_ih[2 * h :], b_hh[2 * h :]])
+    return RolloutWeights(
+        w1_obs=np.ascontiguousarray(w1[:, :o].T),
+        b1=np.ascontiguousarray(bias, dtype=np.float32),
+        w_gates=w_gates,
+        b_gates=b_gates,
+        w2=np.ascontiguousarray(w2.T),
+        b2=b2.copy(),
+    )
+
+
+def gru_step(
+    w: RolloutWeights,
+    xh: NDArray[np.float32],
+    agent_idx: NDArray[np.int64],
+    last_idx: NDArray[np.int64],
+    obs: NDArray[np.float32],
+) -> tuple[NDArray[np.float32], ...]:
+    """One actor step for the rows of ``obs`` ``(rows, obs_dim)``; advances ``xh`` in place.
+
+    ``xh`` ``(rows, 2H)`` holds ``[relu(fc1 input) | hidden state]`` per row, ``agent_idx`` and
+    ``last_idx`` ``(rows,)`` each row's agent and last executed action (``n_actions`` = none).
+    Returns ``(x, g, rz, n, h_new, logits)``: the activations an update reuses, and the logits
+    ``(rows, n_actions)``. Every row is computed on its own, so a row's logits do not depend on
+    which other rows share the call.
+    """
+    h = xh.shape[1] // 2
+    x = obs @ w.w1_obs
+    x += w.b1[agent_idx, last_idx]
+    np.maximum(x, 0.0, out=x)
+    xh[:, :h] = x
+    g = xh @ w.w_gates
+    g += w.b_gates
+    rz = expit(g[:, : 2 * h])
+    n = np.tanh(g[:, 2 * h : 3 * h] + rz[:, :h] * g[:, 3 * h :])
+    h_new = n + rz[:, h:] * (xh[:, h:] - n)  # = (1 - z)·n + z·h
+    xh[:, h:] = h_new
+    logits: NDArray[np.float32] = h_new @ w.w2 + w.b2
+    return x, g, rz, n, h_new, logits
+
+
+class ActorGames:
+    """The actor stepped over ``n_games`` episodes at once (greedy evaluation): each step takes
+    every game's observations ``(n_games, n_agents, obs_dim)`` in one forward pass. Game k's logits
+    equal those of :meth:`ComaLearner.step_logits` in an episode of its own."""
+
+    def __init__(self, weights: RolloutWeights, *, n_games: int, n_agents: int, n_actions: int):
+        h = weights.w2.shape[0]
+        self.weights = weights
+        self.n_games, self.n_agents, self.n_actions = n_games, n_agents, n_actions
+        self._xh = np.zeros((n_games * n_agents, 2 * h), dtype=np.float32)
+        self._agent_idx = np.tile(np.arange(n_agents), n_games)
+        self._last_idx = np.full(n_games * n_agents, n_actions, dtype=np.int64)
+
+    def step_logits(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
+        """Logits ``(n_games, n_agents, n_actions)``; advances every game's hidden state."""
+        rows = np.ascontiguousarray(obs, dtype=np.float32).reshape(self._xh.shape[0], -1)
+        logits = gru_step(self.weights, self._xh, self._agent_idx, self._last_idx, rows)[-1]
+        return logits.reshape(self.n_games, self.n_agents, self.n_actions)
+
+    def record_actions(self, actions: NDArray[np.int64]) -> None:
+        """Record the executed actions ``(n_games, n_agents)``, the next step's last actions."""
+        self._last_idx = np.asarray(actions, dtype=np.int64).reshape(-1).copy()
 
 
 def clip_grad_norm_(grads: NDArray[np.float32], max_norm: float) -> float:

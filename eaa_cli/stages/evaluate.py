@@ -118,7 +118,7 @@ def _evaluate_run(
 ) -> _Evaluated:
     """A run's final student as deployed: its internal model where it decides (and its reuse decay
     lets it), else its policy."""
-    from eaa_cli.advising.student import run_eval_episode
+    from eaa_cli.advising.evaluation import run_eval_episode
     from eaa_cli.stages.advise import load_run
 
     run = load_run(store, ref)

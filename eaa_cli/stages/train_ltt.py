@@ -54,6 +54,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from eaa_cli.advising.evaluation import run_eval_episode
 from eaa_cli.advising.ltt import (
     FEATURE_NAMES,
     LTT_METHOD,
@@ -70,7 +71,6 @@ from eaa_cli.advising.ltt import (
 from eaa_cli.advising.student import (
     METHODS,
     Student,
-    run_eval_episode,
     run_training_episode,
 )
 from eaa_cli.advising.teacher import Teacher

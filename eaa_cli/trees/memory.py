@@ -232,6 +232,11 @@ class InternalModel:
         nodes = self._explanations[explanation_id]["node_ids"]
         return tuple(self._split[n][2] for n in nodes[:-1])
 
+    def explanation_at(self, leaf: int) -> int:
+        """Id of the stored explanation that set leaf node ``leaf`` (a node :meth:`decide`
+        returns)."""
+        return self._leaf_id[int(leaf)]
+
     def _compile(self) -> _Compiled:
         if self._arrays is None:
             ids = list(self._split) + list(self._leaf)
