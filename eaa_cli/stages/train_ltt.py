@@ -54,7 +54,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from eaa_cli.advising.evaluation import run_eval_episode
+from eaa_cli.advising.evaluation import (
+    can_play_team_games,
+    run_eval_episode,
+    run_eval_team_games,
+)
 from eaa_cli.advising.ltt import (
     FEATURE_NAMES,
     LTT_METHOD,
@@ -322,17 +326,22 @@ def run_session(
         input_mode="obs",
     )
     eval_seeds = [child_seed(seed, "eval", k) for k in range(config.eval_episodes)]
+    # a student with a batched actor (COMA) plays the evaluation episodes together
+    team_envs = [loaded.make_env() for _ in eval_seeds] if can_play_team_games(student) else None
     env_steps = 0
 
     def evaluate() -> float:
         # --- the student alone: no teacher, no budget, greedy
         nonlocal env_steps
-        returns = []
-        for s in eval_seeds:
-            res = run_eval_episode(eval_env, student, seed=s, deployed=False)
-            returns.append(res.episode_return)
-            env_steps += res.length
-        return float(np.mean(returns))
+        if team_envs is not None:
+            results = run_eval_team_games(team_envs, student, eval_seeds, deployed=False)
+        else:
+            results = []
+            for s in eval_seeds:
+                res = run_eval_episode(eval_env, student, seed=s, deployed=False)
+                results.append((res.episode_return, res.length))
+        env_steps += sum(n for _, n in results)
+        return float(np.mean([r for r, _ in results]))
 
     initial = evaluate()
     heuristic.observe_eval(initial)
