@@ -25,9 +25,9 @@ from mcap.reader import NonSeekingReader, SeekingReader
 from mcap.records import Channel, Message, Schema
 from mcap.summary import Summary
 from mcap.well_known import MessageEncoding, SchemaEncoding
-from mcap.writer import CompressionType, Writer
 
 from eaa_cli.errors import ArtifactNotFoundError, ConfigError, CorruptArtifactError
+from eaa_cli.events.mcap_chunks import ChunkWriter
 from eaa_cli.events.schema import (
     EVENT_TYPES,
     SPECS_BY_SCHEMA,
@@ -136,7 +136,7 @@ class EventWriter:
         self.n_messages = 0
         self.n_episodes = 0
         self._stream: IO[bytes] | None = None
-        self._writer: Writer | None = None
+        self._writer: ChunkWriter | None = None
         self._channels: dict[str, int] = {}
         self._last_clock = -1
         self._clock_seq = 0
@@ -148,9 +148,7 @@ class EventWriter:
         """Create the file and write the header and the ``"eaa.run"`` metadata record."""
         assert self._writer is None and not self._closed, f"{self.path}: EventWriter opened twice"
         self._stream = open(self.path, "wb")  # closed in close()
-        self._writer = Writer(
-            self._stream, chunk_size=self.chunk_size, compression=CompressionType.ZSTD
-        )
+        self._writer = ChunkWriter(self._stream, chunk_size=self.chunk_size)
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self._writer.add_metadata(RUN_METADATA, self.metadata)
         self._writer.add_metadata(TIME_METADATA, _TIME_RECORD)
