@@ -408,7 +408,7 @@ def test_eval_games_refuse_mismatched_inputs(store: ArtifactStore) -> None:
 
     run = load_run(store, _run(store, heuristic="early", budget=150).id)
     env = make(run.env_id, **run.env_overrides)
-    with pytest.raises(ValueError, match="one env per seed"):
+    with pytest.raises(ValueError, match="one env per game"):
         run_eval_team_games([env], run.student, [1, 2], deployed=True)
     with pytest.raises(ValueError, match="one follow probability per agent"):
         run_eval_team_games([env], run.student, [1], deployed=True, follow=[0.5])

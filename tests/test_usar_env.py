@@ -587,3 +587,33 @@ def test_render_without_mode_warns() -> None:
     env.reset(seed=0)
     with pytest.warns(UserWarning, match="render_mode='ansi'"):
         assert env.render() is None
+
+
+@pytest.mark.parametrize("env_id", ["usar-4room", "usar-14room", "usar-4room-rubble3"])
+def test_a_reset_with_the_last_seed_again_is_a_fresh_reset_with_it(env_id: str) -> None:
+    """Re-using the last seed (an evaluation game) skips the draws but not their effect: the
+    episode, the state and the generator are those of a fresh env reset with that seed."""
+    env = make(env_id)
+    for seed in [3, 3, 5, 3, 3, None, 3, 3]:
+        got = env.reset_arrays(seed)
+        if seed is None:
+            continue
+        fresh = make(env_id)
+        want = fresh.reset_arrays(seed)
+        assert all(np.array_equal(a, b) for a, b in zip(got, want, strict=True))
+        assert np.array_equal(env.state(), fresh.state())
+        assert env.np_random_seed == fresh.np_random_seed
+        assert env.np_random.bit_generator.state == fresh.np_random.bit_generator.state
+        for t in range(env.config.episode_limit):
+            actions = [t % env.n_actions, (t * 7 + 1) % env.n_actions]
+            a, b = env.step_arrays(actions), fresh.step_arrays(actions)
+            assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+            if a[3] or a[4]:
+                break
+    env.np_random = np.random.default_rng(0)  # a generator set by hand, then the same seed
+    fresh = make(env_id)
+    assert all(
+        np.array_equal(a, b)
+        for a, b in zip(env.reset_arrays(3), fresh.reset_arrays(3), strict=True)
+    )
+    assert env.np_random.bit_generator.state == fresh.np_random.bit_generator.state

@@ -26,7 +26,13 @@ from eaa_cli.seeding import make_rng
 from eaa_cli.trees.memory import UNDECIDED
 from eaa_cli.trees.paths import tree_inputs
 
-__all__ = ["run_eval_episode", "run_eval_games", "run_eval_team_games", "can_play_team_games"]
+__all__ = [
+    "run_eval_episode",
+    "run_eval_games",
+    "run_eval_team_games",
+    "can_play_team_games",
+    "play_eval_point",
+]
 
 
 def run_eval_episode(
@@ -198,25 +204,33 @@ def run_eval_team_games(
     student: Student,
     seeds: Sequence[int],
     *,
-    deployed: bool,
+    deployed: bool | Sequence[bool],
     follow: Sequence[float] | None = None,
 ) -> list[tuple[float, int]]:
     """Clean greedy evaluation episodes of a multi-agent student, stepped together.
 
-    Game k plays on ``envs[k]`` (one env per seed, each with the array fast path), reset with
-    ``seeds[k]``. The episodes are those of :func:`run_eval_episode` with the same seed,
-    ``deployed`` and ``follow``: the learner's batched actor (``start_games``) gives every game's
-    logits in one forward pass, the internal models decide all games at once, and reflection and
-    the follow coins (each game's own ``eval-follow`` stream, drawn in agent order where the
-    internal model decided) are per game. Returns (return, length) per seed.
+    Game k plays on ``envs[k]`` (one env per game, each with the array fast path), reset with
+    ``seeds[k]``, as the deployed student or the policy alone (``deployed``: one flag for all
+    games, or one per game, so that both curves of an evaluation point are one batch). The
+    episodes are those of :func:`run_eval_episode` with the same seed, ``deployed`` and
+    ``follow``: the learner's batched actor (``start_games``) gives every game's logits in one
+    forward pass, the internal models decide all games at once, and reflection and the follow
+    coins (each game's own ``eval-follow`` stream, drawn in agent order where the internal model
+    decided) are per game. Returns (return, length) per game.
     """
     learner = student.learner
     if not can_play_team_games(student):
         raise ValueError("run_eval_team_games needs a batched actor and no advice memory")
     n_games, n = len(seeds), learner.n_agents
     if len(envs) != n_games:
-        raise ValueError(f"need one env per seed; got {len(envs)} envs for {n_games} seeds")
-    models = student.models if deployed else None
+        raise ValueError(f"need one env per game; got {len(envs)} envs for {n_games} seeds")
+    flags = (
+        [bool(deployed)] * n_games if isinstance(deployed, bool) else [bool(d) for d in deployed]
+    )
+    if len(flags) != n_games:
+        raise ValueError(f"need one deployed flag per game; got {len(flags)} for {n_games} games")
+    uses_model = np.array(flags, dtype=bool)
+    models = student.models if uses_model.any() else None
     reflection = student.reflection
     reflect = reflection is not None and student.reflect_reuse
     follow_p = [1.0] * n if follow is None else [float(p) for p in follow]
@@ -241,7 +255,8 @@ def run_eval_team_games(
             for i in range(n):
                 decided, node = models[i].decide(x[:, i])
                 available = masks[games, i, np.maximum(decided, 0)] > 0
-                for k in np.flatnonzero(running & (decided != UNDECIDED) & available).tolist():
+                deciding = running & uses_model & (decided != UNDECIDED) & available
+                for k in np.flatnonzero(deciding).tolist():
                     if reflect and reflection is not None:  # reflect needs a reflection
                         tested = models[i].path_feature_names(models[i].explanation_at(node[k]))
                         if reflection.check(i, obs[k, i], tested) is not None:
@@ -259,3 +274,57 @@ def run_eval_team_games(
         prev = actions
         t += 1
     return [(float(r), int(k)) for r, k in zip(returns, lengths, strict=True)]
+
+
+def _play(
+    student: Student,
+    env: Any,
+    seeds: list[int],
+    *,
+    deployed: bool,
+    vec: Any = None,
+    follow: list[float] | None = None,
+) -> list[tuple[float, int]]:
+    decaying = follow is not None and min(follow) < 1.0
+    if vec is not None and not decaying:  # the same episodes, stepped together
+        return run_eval_games(vec, student, seeds, deployed=deployed)
+    out = []
+    for s in seeds:
+        res = run_eval_episode(env, student, seed=s, deployed=deployed, follow=follow)
+        out.append((res.episode_return, res.length))
+    return out
+
+
+def play_eval_point(
+    student: Student,
+    env: Any,
+    seeds: list[int],
+    *,
+    with_deployed: bool,
+    vec: Any = None,
+    team_envs: list[Any] | None = None,
+    follow: list[float] | None = None,
+) -> tuple[list[tuple[float, int]], list[tuple[float, int]]]:
+    """The (policy, deployed) results, (return, length) per seed, of one evaluation point.
+
+    The deployed results are the policy's when the student has no internal model
+    (``with_deployed`` False). The episodes are those of :func:`run_eval_episode` with these
+    seeds, stepped together where the student allows it: on ``vec`` (a single-agent student's
+    vectorised env) or on ``team_envs`` (a batched actor's envs, one per game: the policy's games,
+    then the deployed ones); else one at a time on ``env``.
+    """
+    n = len(seeds)
+    if team_envs is not None:
+        flags = [False] * n + [True] * n if with_deployed else [False] * n
+        both = run_eval_team_games(
+            team_envs[: len(flags)],
+            student,
+            seeds * (2 if with_deployed else 1),
+            deployed=flags,
+            follow=follow,
+        )
+        return both[:n], both[n:] if with_deployed else both
+    policy = _play(student, env, seeds, deployed=False, vec=vec)
+    if not with_deployed:
+        return policy, policy
+    return policy, _play(student, env, seeds, deployed=True, vec=vec, follow=follow)

@@ -157,7 +157,7 @@ from __future__ import annotations
 
 import logging
 import warnings
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -500,6 +500,9 @@ class UsarEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):  # type: ignore[m
 
         self._np_random: np.random.Generator | None = None
         self.np_random_seed: int | None = None
+        # the last seeded reset: (seed, its draws, the generator's state after them); an env
+        # reset with one seed again and again (an evaluation game) skips re-seeding and drawing
+        self._seeded_reset: tuple[Any, tuple[Any, ...], Mapping[str, Any]] | None = None
         # episode state (valid after reset)
         self._medic = 0
         self._engineer = 0
@@ -526,6 +529,7 @@ class UsarEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):  # type: ignore[m
     @np_random.setter
     def np_random(self, value: np.random.Generator) -> None:
         self._np_random = value
+        self._seeded_reset = None
 
     @property
     def feature_names(self) -> tuple[str, ...]:
@@ -615,6 +619,14 @@ class UsarEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):  # type: ignore[m
         masks : (2, n_actions) int8 availability masks (a fresh array)
         """
         if seed is not None:
+            last = self._seeded_reset
+            if last is not None and last[0] == seed and self._np_random is not None:
+                # the same seed as the last seeded reset: the same draws, the same generator state
+                self._np_random.bit_generator.state = last[2]
+                self.np_random_seed, self._medic, self._engineer, rubble, victim = last[1]
+                self._rubble, self._victim = list(rubble), list(victim)
+                self._n_rubble_left, self._n_victims_left = sum(rubble), sum(victim)
+                return self._start_episode()
             self._np_random, self.np_random_seed = seeding.np_random(seed)
         rng = self.np_random
         cfg = self.config
@@ -643,6 +655,21 @@ class UsarEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):  # type: ignore[m
             self._victim[int(r)] = True
         self._n_rubble_left = n_rubble
         self._n_victims_left = cfg.n_victims
+        self._seeded_reset = (
+            None
+            if seed is None
+            else (
+                seed,
+                (
+                    self.np_random_seed,
+                    self._medic,
+                    self._engineer,
+                    tuple(self._rubble),
+                    tuple(self._victim),
+                ),
+                rng.bit_generator.state,
+            )
+        )
         return self._start_episode()
 
     def reset_arrays_to(

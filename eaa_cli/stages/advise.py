@@ -41,12 +41,7 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
-from eaa_cli.advising.evaluation import (
-    can_play_team_games,
-    run_eval_episode,
-    run_eval_games,
-    run_eval_team_games,
-)
+from eaa_cli.advising.evaluation import can_play_team_games, play_eval_point, run_eval_episode
 from eaa_cli.advising.heuristics import HEURISTICS, Heuristic, HeuristicConfig, make_heuristic
 from eaa_cli.advising.ltt import SESSION_SEED_BASE, LttHeuristic
 from eaa_cli.advising.reflection import FeatureShift, Reflection
@@ -519,29 +514,6 @@ def _load_ltt_input(
     return loaded
 
 
-def _evaluate(
-    student: Student,
-    env: Any,
-    seeds: list[int],
-    *,
-    deployed: bool,
-    vec: Any = None,
-    team_envs: list[Any] | None = None,
-    follow: list[float] | None = None,
-) -> list[tuple[float, int]]:
-    # the same episodes as one at a time, stepped together where the student allows it
-    decaying = follow is not None and min(follow) < 1.0
-    if vec is not None and not decaying:
-        return run_eval_games(vec, student, seeds, deployed=deployed)
-    if team_envs is not None:
-        return run_eval_team_games(team_envs, student, seeds, deployed=deployed, follow=follow)
-    out = []
-    for s in seeds:
-        res = run_eval_episode(env, student, seed=s, deployed=deployed, follow=follow)
-        out.append((res.episode_return, res.length))
-    return out
-
-
 def _eval_event(
     episode: int,
     mode: Literal["policy", "deployed", "legacy"],
@@ -658,9 +630,10 @@ def run_student(
         and method.reuse_rule is None
         else None
     )
-    # multi-agent students with a batched actor (COMA) step them together on one env per seed
+    # multi-agent students with a batched actor (COMA) step both curves' games together, on
+    # one env per game
     team_envs = (
-        [make(env_id, **env_overrides) for _ in eval_seeds]
+        [make(env_id, **env_overrides) for _ in range(2 * len(eval_seeds))]
         if eval_vec is None and can_play_team_games(student)
         else None
     )
@@ -699,21 +672,15 @@ def run_student(
             # --- clean greedy evaluation: no teacher, no budget; the deployed student follows its
             # internal model as its next training episode would (γ^episode, the reuse decay)
             follow = student.follow_probabilities(episode) if method.uses_memory else None
-            policy_res = _evaluate(
-                student, eval_env, eval_seeds, deployed=False, vec=eval_vec, team_envs=team_envs
-            )
-            deployed_res = (
-                _evaluate(
-                    student,
-                    eval_env,
-                    eval_seeds,
-                    deployed=True,
-                    vec=eval_vec,
-                    team_envs=team_envs,
-                    follow=follow,
-                )
-                if method.deploys_memory
-                else policy_res  # without an internal model the deployed student is its policy
+            # without an internal model the deployed student is its policy
+            policy_res, deployed_res = play_eval_point(
+                student,
+                eval_env,
+                eval_seeds,
+                with_deployed=method.deploys_memory,
+                vec=eval_vec,
+                team_envs=team_envs,
+                follow=follow,
             )
             writer.write(_eval_event(episode, "deployed", deployed_res), clock=clock)
             writer.write(_eval_event(episode, "policy", policy_res), clock=clock)
