@@ -5,9 +5,11 @@
    then ``InternalModel.decide`` answers a batch of tree inputs (one numpy step per stored level)
    and ``decide_one`` answers them one at a time. Target: <= 5 µs per state, batched.
 2. Logging overhead: the same ``early`` EAA training episodes (same seed, hence the same advice)
-   with every event written to ``events.mcap`` versus no event log. Each variant is run
-   ``--repeats`` times, alternating, and the minimum is kept. The logged runs write and flush as
-   the stages do (``EventWriter.end_episode`` after each episode). Target: <= 5 % overhead.
+   with every event written to ``events.mcap`` versus no event log, in CPU time. The two run
+   ``--repeats`` times as pairs (which one goes first alternates), and the overhead is the median
+   of the pairs' ratios: on a shared VM the speed of a core drifts by ±10 % within a minute, more
+   than the cost measured. The logged runs write and flush as the stages do
+   (``EventWriter.end_episode`` after each episode). Target: <= 5 % overhead.
 
 Usage::
 
@@ -27,6 +29,7 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import json  # noqa: E402
+import statistics  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
@@ -129,6 +132,7 @@ def _train(
 def time_run(
     store, teacher, tree, episodes, seed, logged: bool, heuristic: str
 ) -> tuple[float, int]:
+    """CPU seconds of ``episodes`` advised training episodes, logged or not; and the events."""
     env, t, s, _ = _setup(store, teacher, tree, seed, heuristic)
     with tempfile.TemporaryDirectory() as tmp:
         if logged:
@@ -137,7 +141,7 @@ def time_run(
                 def log(event, at):
                     writer.write(event, clock=at)
 
-                start = time.perf_counter()
+                start = time.process_time()
                 _train(
                     env,
                     t,
@@ -148,14 +152,38 @@ def time_run(
                     end_episode=writer.end_episode,
                     heuristic=heuristic,
                 )
-                elapsed = time.perf_counter() - start
+                elapsed = time.process_time() - start
                 n = writer.n_messages
         else:
-            start = time.perf_counter()
+            start = time.process_time()
             _train(env, t, s, episodes, seed, None, heuristic=heuristic)
-            elapsed = time.perf_counter() - start
+            elapsed = time.process_time() - start
             n = 0
     return elapsed, n
+
+
+def logging_overhead(
+    store, teacher, tree, episodes, seed, heuristic: str, repeats: int
+) -> dict[str, float]:
+    """The logging overhead: the median over ``repeats`` pairs (logged, not logged; the order
+    alternates) of their CPU-time ratio minus 1; with the per-event cost and the median times."""
+    off, on, ratios, n_events = [], [], [], 0
+    for k in range(repeats):
+        pair = {}
+        for logged in (k % 2 == 0, k % 2 == 1):
+            pair[logged], n = time_run(store, teacher, tree, episodes, seed, logged, heuristic)
+            n_events = max(n_events, n)
+        off.append(pair[False])
+        on.append(pair[True])
+        ratios.append(pair[True] / pair[False] - 1.0)
+    off_s, on_s = statistics.median(off), statistics.median(on)
+    return {
+        "overhead": statistics.median(ratios),
+        "us_per_event": (on_s - off_s) / max(1, n_events) * 1e6,
+        "off_s": off_s,
+        "on_s": on_s,
+        "n_events": n_events,
+    }
 
 
 def main() -> None:
@@ -211,23 +239,15 @@ def main() -> None:
     )
 
     # --- 2. logging overhead on identical early runs
-    off, on, n_events = [], [], 0
-    for _ in range(args.repeats):
-        elapsed, _ = time_run(
-            store, teacher, tree, args.episodes, args.seed, logged=False, heuristic=args.heuristic
-        )
-        off.append(elapsed)
-        elapsed, n_events = time_run(
-            store, teacher, tree, args.episodes, args.seed, logged=True, heuristic=args.heuristic
-        )
-        on.append(elapsed)
-    overhead = min(on) / min(off) - 1.0
-    per_event_us = (min(on) - min(off)) / max(1, n_events) * 1e6
+    cost = logging_overhead(
+        store, teacher, tree, args.episodes, args.seed, args.heuristic, args.repeats
+    )
+    overhead, per_event_us, n_events = cost["overhead"], cost["us_per_event"], cost["n_events"]
     print(
-        f"{args.heuristic} EAA, {args.episodes} episodes: logging off {min(off):.2f} s, "
-        f"on {min(on):.2f} s "
-        f"({n_events} events, {per_event_us:.0f} µs each) -> overhead {overhead:+.1%}; "
-        f"{args.episodes / min(on):.0f} episodes/s logged"
+        f"{args.heuristic} EAA, {args.episodes} episodes: logging off {cost['off_s']:.2f} s, "
+        f"on {cost['on_s']:.2f} s of CPU "
+        f"({n_events} events, {per_event_us:.1f} µs each) -> overhead {overhead:+.1%} (median of "
+        f"{args.repeats} pairs); {args.episodes / cost['on_s']:.0f} episodes/s logged"
     )
     print(
         json.dumps(
@@ -239,12 +259,12 @@ def main() -> None:
                 "decided_fraction": round(decided, 4),
                 "episodes": args.episodes,
                 "heuristic": args.heuristic,
-                "logging_off_s": round(min(off), 3),
-                "logging_on_s": round(min(on), 3),
+                "logging_off_s": round(cost["off_s"], 3),
+                "logging_on_s": round(cost["on_s"], 3),
                 "n_events": n_events,
                 "logging_overhead": round(overhead, 4),
                 "logging_us_per_event": round(per_event_us, 1),
-                "episodes_per_s": round(args.episodes / min(on), 1),
+                "episodes_per_s": round(args.episodes / cost["on_s"], 1),
             }
         )
     )

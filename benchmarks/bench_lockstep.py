@@ -12,7 +12,7 @@ In one process and one run:
    are not built yet, so the K students run one after another here and the JSON says
    ``"lockstep": false``; this is the baseline the lockstep work is measured against;
 5. the event-logging overhead of the same advised training episodes, logged against not logged
-   (``bench_advise.py``'s measurement, the minimum of ``--repeats`` alternating runs).
+   (``bench_advise.py``'s measurement: the median CPU-time ratio of ``--repeats`` pairs).
 
 Targets (issue 21): ``advise_eps_per_s_k16 >= 0.5 * teacher_eps_per_s`` and
 ``logging_overhead <= 0.05``. Measure on an idle machine and report the load average.
@@ -38,7 +38,7 @@ import tempfile  # noqa: E402
 import time  # noqa: E402
 
 import torch  # noqa: E402
-from bench_advise import time_run  # noqa: E402
+from bench_advise import logging_overhead  # noqa: E402
 
 from eaa_cli.stages.advise import AdviseConfig, advise  # noqa: E402
 from eaa_cli.stages.distill import DistillConfig, distill  # noqa: E402
@@ -53,7 +53,7 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, default=500, help="E: episodes per run")
     parser.add_argument("--k", type=int, default=16, help="K: students of the batch")
     parser.add_argument("--teacher-episodes", type=int, default=None, help="default: E")
-    parser.add_argument("--repeats", type=int, default=3, help="logging overhead repeats")
+    parser.add_argument("--repeats", type=int, default=7, help="logging overhead pairs")
     parser.add_argument("--store", default=None, help="default: a temporary store")
     args = parser.parse_args()
     torch.set_num_threads(1)
@@ -78,10 +78,9 @@ def main() -> None:
 
         k1_s = students(range(0, 1))
         k_s = students(range(1, 1 + args.k))
-        off, on = [], []
-        for _ in range(args.repeats):
-            off.append(time_run(store, teacher.id, tree.id, args.episodes, 0, False, "mistake")[0])
-            on.append(time_run(store, teacher.id, tree.id, args.episodes, 0, True, "mistake")[0])
+        cost = logging_overhead(
+            store, teacher.id, tree.id, args.episodes, 0, "mistake", args.repeats
+        )
     result = {
         "benchmark": "lockstep",
         "env": ENV,
@@ -91,7 +90,7 @@ def main() -> None:
         "teacher_eps_per_s": round(n_teacher / teacher_s, 1),
         "advise_eps_per_s_k1": round(args.episodes / k1_s, 1),
         f"advise_eps_per_s_k{args.k}": round(args.k * args.episodes / k_s, 1),
-        "logging_overhead": round(min(on) / min(off) - 1.0, 4),
+        "logging_overhead": round(cost["overhead"], 4),
         "load_average": round(os.getloadavg()[0], 2),
     }
     print(

@@ -138,6 +138,7 @@ class EventWriter:
         self._stream: IO[bytes] | None = None
         self._writer: ChunkWriter | None = None
         self._channels: dict[str, int] = {}
+        self._by_type: dict[type, tuple[EventSpec, int]] = {}  # event type -> spec, channel
         self._last_clock = -1
         self._clock_seq = 0
         self._closed = False
@@ -205,42 +206,47 @@ class EventWriter:
         -------
         int : ``clock * CLOCK_RESOLUTION + k``, k = events already written at this clock.
         """
-        assert self._writer is not None and not self._closed, (
+        writer = self._writer
+        assert writer is not None and not self._closed, (
             f"{self.path}: call open() (or use 'with EventWriter(...)') before write()"
         )
-        spec = SPECS_BY_TYPE.get(type(event))
-        if spec is None:
-            raise TypeError(
-                f"{type(event).__name__} is not an event type; use one of "
-                f"{[c.__name__ for _, c in EVENT_TYPES.items()]}"
-            )
-        clock = operator.index(clock)
-        assert clock >= self._last_clock, (
-            f"event clock went backwards: {clock} after {self._last_clock} ({spec.schema_name})"
-        )
+        channel = self._by_type.get(type(event))
+        if channel is None:
+            channel = self._channel_of(type(event))
+        spec, channel_id = channel
+        if type(clock) is not int:
+            clock = operator.index(clock)
         if clock == self._last_clock:
             self._clock_seq += 1
             assert self._clock_seq < CLOCK_RESOLUTION, (
                 f"more than {CLOCK_RESOLUTION} events at clock {clock}"
             )
         else:
+            assert clock > self._last_clock, (
+                f"event clock went backwards: {clock} after {self._last_clock} ({spec.schema_name})"
+            )
             assert clock >= 0, f"event clock must be >= 0; got {clock}"
             self._last_clock, self._clock_seq = clock, 0
-        channel_id = self._channels.get(spec.schema_name)
-        if channel_id is None:
-            channel_id = self._register(spec)
         log_time = clock * CLOCK_RESOLUTION + self._clock_seq
         data = orjson.dumps(spec.to_payload(event), option=orjson.OPT_SORT_KEYS)
         self.n_messages += 1
         file_time = TIME_EPOCH_NS + log_time * _NS_PER_EVENT
-        self._writer.add_message(
-            channel_id=channel_id,
-            log_time=file_time,
-            data=data,
-            publish_time=file_time,
-            sequence=self.n_messages,
-        )
+        writer.add_message(channel_id, file_time, data, file_time, self.n_messages)
         return log_time
+
+    def _channel_of(self, cls: type) -> tuple[EventSpec, int]:
+        """The spec and channel of event type ``cls`` (registered on first use)."""
+        spec = SPECS_BY_TYPE.get(cls)
+        if spec is None:
+            raise TypeError(
+                f"{cls.__name__} is not an event type; use one of "
+                f"{[c.__name__ for _, c in EVENT_TYPES.items()]}"
+            )
+        channel_id = self._channels.get(spec.schema_name)
+        if channel_id is None:
+            channel_id = self._register(spec)
+        self._by_type[cls] = (spec, channel_id)
+        return spec, channel_id
 
     def end_episode(self) -> None:
         """Mark the end of a training episode; every ``flush_every``-th call flushes."""
