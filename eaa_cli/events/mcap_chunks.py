@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import struct
 import zlib
+from collections.abc import Sequence
 from typing import IO
 
 import zstandard
@@ -39,6 +40,7 @@ from mcap.writer import LIBRARY_IDENTIFIER
 __all__ = ["ChunkWriter"]
 
 MAGIC = b"\x89MCAP0\r\n"
+_SummaryRecord = Schema | Channel | Statistics | ChunkIndex | MetadataIndex
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, two times
 _MESSAGE_FIXED = 2 + 4 + 8 + 8  # the record's bytes before the data
 
@@ -216,7 +218,7 @@ class ChunkWriter:
         summary = RecordBuilder()
         offsets: list[SummaryOffset] = []
 
-        def group(opcode: Opcode, records: list[Schema] | list[Channel] | list[Statistics]) -> None:
+        def group(opcode: Opcode, records: Sequence[_SummaryRecord]) -> None:
             start = summary.count
             for r in records:
                 r.write(summary)
@@ -242,21 +244,9 @@ class ChunkWriter:
         group(Opcode.SCHEMA, self._schemas)
         group(Opcode.CHANNEL, self._channels)
         group(Opcode.STATISTICS, [statistics])
-        for opcode, indexes in (
-            (Opcode.CHUNK_INDEX, self._chunk_indexes),
-            (Opcode.ATTACHMENT_INDEX, []),
-            (Opcode.METADATA_INDEX, self._metadata_indexes),
-        ):
-            start = summary.count
-            for index in indexes:
-                index.write(summary)
-            offsets.append(
-                SummaryOffset(
-                    group_opcode=opcode,
-                    group_start=summary_start + start,
-                    group_length=summary.count - start,
-                )
-            )
+        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        group(Opcode.ATTACHMENT_INDEX, [])  # none, but the group's offset is written
+        group(Opcode.METADATA_INDEX, self._metadata_indexes)
         offset_start = summary_start + summary.count
         for offset in offsets:
             offset.write(summary)
