@@ -872,3 +872,34 @@ def test_deepcopy_and_pickle_give_an_independent_learner_that_trains_identically
         train(env, reference, 3, make_rng(1, "b"), start=5)
         assert torch.equal(reference.actor.fc1.weight, twin.actor.fc1.weight)
         assert torch.equal(reference.target_critic.fc3.bias, twin.target_critic.fc3.bias)
+
+
+@pytest.mark.parametrize("n_games", [1, 3, 20, 41])
+def test_games_stepped_together_have_the_logits_of_their_own_episodes_bit_for_bit(
+    n_games: int,
+) -> None:
+    """The batched actor of the evaluation games computes each game as a call of its own would
+    (one matrix of all rows would not: BLAS sums in another order for another row count)."""
+    env = make("usar-4room")
+    learner = ComaLearner(
+        ComaConfig(),
+        obs_dim=env.obs_dim,
+        state_dim=env.state_dim,
+        n_actions=env.n_actions,
+        n_agents=2,
+        seed=3,
+    )
+    rng = np.random.default_rng(n_games)
+    obs = rng.random((6, n_games, 2, env.obs_dim)).astype(np.float32)
+    actions = rng.integers(0, env.n_actions, (6, n_games, 2))
+    games = learner.start_games(n_games)
+    together = []
+    for t in range(6):
+        together.append(games.step_logits(obs[t]).copy())
+        games.record_actions(actions[t])
+    for g in range(n_games):
+        learner.start_episode()
+        for t in range(6):
+            alone = learner.step_logits(obs[t, g])
+            assert alone.tobytes() == together[t][g].tobytes(), (g, t)
+            learner.record_actions(actions[t, g])

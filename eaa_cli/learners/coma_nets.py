@@ -350,51 +350,56 @@ def gru_step(
     last_idx: NDArray[np.int64],
     obs: NDArray[np.float32],
 ) -> tuple[NDArray[np.float32], ...]:
-    """One actor step for the rows of ``obs`` ``(rows, obs_dim)``; advances ``xh`` in place.
+    """One actor step of one episode ``obs`` ``(n_agents, obs_dim)``, or of a stack of episodes
+    ``(n_games, n_agents, obs_dim)``; advances ``xh`` in place.
 
-    ``xh`` ``(rows, 2H)`` holds ``[relu(fc1 input) | hidden state]`` per row, ``agent_idx`` and
-    ``last_idx`` ``(rows,)`` each row's agent and last executed action (``n_actions`` = none).
-    Returns ``(x, g, rz, n, h_new, logits)``: the activations an update reuses, and the logits
-    ``(rows, n_actions)``. Every row is computed on its own, so a row's logits do not depend on
-    which other rows share the call.
+    ``xh`` ``(..., n_agents, 2H)`` holds ``[relu(fc1 input) | hidden state]`` per agent,
+    ``agent_idx`` ``(n_agents,)`` the agents' indices and ``last_idx`` ``(..., n_agents)`` their
+    last executed actions (``n_actions`` = none). Returns ``(x, g, rz, n, h_new, logits)``: the
+    activations an update reuses, and the logits ``(..., n_agents, n_actions)``. A stack is
+    multiplied episode by episode (numpy's stacked matmul: one BLAS call per episode, of the
+    shape a single episode makes), so each episode's numbers are bit for bit those of its own
+    call; one matrix of all the rows would not be (BLAS sums differently for other row counts).
     """
-    h = xh.shape[1] // 2
+    h = xh.shape[-1] // 2
     x = obs @ w.w1_obs
     x += w.b1[agent_idx, last_idx]
     np.maximum(x, 0.0, out=x)
-    xh[:, :h] = x
+    xh[..., :h] = x
     g = xh @ w.w_gates
     g += w.b_gates
-    rz = expit(g[:, : 2 * h])
-    n = np.tanh(g[:, 2 * h : 3 * h] + rz[:, :h] * g[:, 3 * h :])
-    h_new = n + rz[:, h:] * (xh[:, h:] - n)  # = (1 - z)·n + z·h
-    xh[:, h:] = h_new
+    rz = expit(g[..., : 2 * h])
+    n = np.tanh(g[..., 2 * h : 3 * h] + rz[..., :h] * g[..., 3 * h :])
+    h_new = n + rz[..., h:] * (xh[..., h:] - n)  # = (1 - z)·n + z·h
+    xh[..., h:] = h_new
     logits: NDArray[np.float32] = h_new @ w.w2 + w.b2
     return x, g, rz, n, h_new, logits
 
 
 class ActorGames:
     """The actor stepped over ``n_games`` episodes at once (greedy evaluation): each step takes
-    every game's observations ``(n_games, n_agents, obs_dim)`` in one forward pass. Game k's logits
-    equal those of :meth:`ComaLearner.step_logits` in an episode of its own."""
+    every game's observations ``(n_games, n_agents, obs_dim)`` in one call. Game k's logits are,
+    bit for bit, those of :meth:`ComaLearner.step_logits` in an episode of its own."""
 
     def __init__(self, weights: RolloutWeights, *, n_games: int, n_agents: int, n_actions: int):
         h = weights.w2.shape[0]
         self.weights = weights
         self.n_games, self.n_agents, self.n_actions = n_games, n_agents, n_actions
-        self._xh = np.zeros((n_games * n_agents, 2 * h), dtype=np.float32)
-        self._agent_idx = np.tile(np.arange(n_agents), n_games)
-        self._last_idx = np.full(n_games * n_agents, n_actions, dtype=np.int64)
+        self._xh = np.zeros((n_games, n_agents, 2 * h), dtype=np.float32)
+        self._agent_idx = np.arange(n_agents)
+        self._last_idx = np.full((n_games, n_agents), n_actions, dtype=np.int64)
 
     def step_logits(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
         """Logits ``(n_games, n_agents, n_actions)``; advances every game's hidden state."""
-        rows = np.ascontiguousarray(obs, dtype=np.float32).reshape(self._xh.shape[0], -1)
-        logits = gru_step(self.weights, self._xh, self._agent_idx, self._last_idx, rows)[-1]
-        return logits.reshape(self.n_games, self.n_agents, self.n_actions)
+        stack = np.ascontiguousarray(obs, dtype=np.float32)
+        logits: NDArray[np.float32] = gru_step(
+            self.weights, self._xh, self._agent_idx, self._last_idx, stack
+        )[-1]
+        return logits
 
     def record_actions(self, actions: NDArray[np.int64]) -> None:
         """Record the executed actions ``(n_games, n_agents)``, the next step's last actions."""
-        self._last_idx = np.asarray(actions, dtype=np.int64).reshape(-1).copy()
+        self._last_idx = np.array(actions, dtype=np.int64).reshape(self.n_games, self.n_agents)
 
 
 def clip_grad_norm_(grads: NDArray[np.float32], max_norm: float) -> float:
