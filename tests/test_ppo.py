@@ -416,6 +416,19 @@ def test_numpy_forward_equals_torch_eval() -> None:
     np.testing.assert_allclose(learner.policy(obs)[0], t_logits.numpy(), rtol=1e-5, atol=1e-6)
 
 
+@pytest.mark.parametrize("batch", [1, 2, 20, 33])
+def test_policy_rows_is_each_row_alone_bit_for_bit(batch: int) -> None:
+    """The evaluation games' forward pass gives every row the numbers of a batch of one."""
+    learner = PPOLearner(13, 4, seed=7)
+    obs = make_rng(batch).random((batch, 13)).astype(np.float32)
+    logits, values = learner.policy_rows(obs)
+    assert logits.shape == (batch, 4) and values.shape == (batch,)
+    for row in range(batch):
+        one_logits, one_values = learner.policy(obs[row : row + 1])
+        assert one_logits[0].tobytes() == logits[row].tobytes()
+        assert one_values[0].tobytes() == values[row].tobytes()
+
+
 def test_training_actions_follow_train_on() -> None:
     logits = np.log(np.array([[0.5, 0.25, 0.25], [0.1, 0.1, 0.8]]))
     sampled, executed = np.array([0, 2]), np.array([1, 0])

@@ -160,8 +160,9 @@ def run_eval_games(
     Game k of the vectorised env ``vec`` (``len(seeds)`` games) is reset with ``seeds[k]``; the
     episodes are those of :func:`run_eval_episode` with the same seeds and ``deployed`` (the
     internal model where it decides, else the greedy policy), stepped together: one batched
-    forward pass and one batched internal-model query per step. The learner needs a batched
-    ``policy(obs) -> (logits, values)`` (PPO). Returns (return, length) per seed.
+    forward pass and one batched internal-model query per step. The learner needs
+    ``policy_rows(obs) -> (logits, values)``, each row's numbers bit for bit those of a batch of
+    one (PPO). Returns (return, length) per seed.
     """
     learner = student.learner
     n = len(seeds)
@@ -176,7 +177,7 @@ def run_eval_games(
     running = np.ones(n, dtype=bool)
     t = 0
     while running.any():
-        logits, _ = learner.policy(obs)
+        logits, _ = learner.policy_rows(obs)  # each game's numbers as in an episode of its own
         actions = greedy_actions(logits, all_actions)
         if model is not None:
             x = tree_inputs(

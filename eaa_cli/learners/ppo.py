@@ -449,6 +449,27 @@ class PPOLearner:
             out += lh[-1]
         return out[:, :-1], out[:, -1]
 
+    def policy_rows(
+        self, obs: NDArray[np.float32]
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """:meth:`policy` of every row on its own, bit for bit ``policy(obs[k : k + 1])``, in one
+        call: ``(B, obs_dim) -> ((B, n_actions), (B,))`` (the batched evaluation games).
+
+        numpy's stacked matmul makes one BLAS call of the batch-1 shape per row; :meth:`policy` of
+        the whole batch sums in another order.
+        """
+        b = len(obs)
+        x = np.ones((b, 1, self.obs_dim + 1), dtype=np.float32)
+        x[:, 0, :-1] = obs
+        h = x
+        for layer in (self._l1, self._l2):
+            nxt = np.ones((b, 1, layer.shape[1] + 1), dtype=np.float32)
+            nxt[:, :, :-1] = h @ layer
+            np.maximum(nxt, 0.0, out=nxt)  # the trailing 1 stays 1
+            h = nxt
+        out = (h @ self._lh)[:, 0, :]
+        return out[:, :-1], out[:, -1]
+
     def act(
         self,
         obs: NDArray[np.float32],

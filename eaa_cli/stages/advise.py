@@ -626,7 +626,7 @@ def run_student(
     eval_vec = (
         make_vec(env_id, len(eval_seeds), **env_overrides)
         if spec(env_id).vector_entry_point is not None
-        and hasattr(learner, "policy")
+        and hasattr(learner, "policy_rows")
         and method.reuse_rule is None
         else None
     )
