@@ -44,6 +44,8 @@ from eaa_cli.store import ArtifactStore, Manifest
 
 __all__ = [
     "RATES",
+    "EVAL_EPISODE_COST",
+    "work_units",
     "CellTask",
     "CellOutcome",
     "SweepProgress",
@@ -62,7 +64,7 @@ logger = logging.getLogger(__name__)
 OutcomeStatus = Literal["built", "reused", "failed", "skipped"]
 
 # Measured on the 2-core reference machine with one other CPU-heavy job (load average ≈ 2), from
-# the wall times in its store: work units per second (units: see _work_units). Used only when the
+# the wall times in its store: work units per second (units: see work_units). Used only when the
 # store holds no comparable finished cell.
 RATES: dict[tuple[str, str], float] = {
     ("train-teacher", "usar-4room"): 178.0,  # 16,000 episodes + 81 × 50 evals in ~100 s
@@ -90,17 +92,28 @@ RATES: dict[tuple[str, str], float] = {
 }
 _DEFAULT_RATE = 50.0
 
+EVAL_EPISODE_COST: dict[str, float] = {"coma": 0.05}
+"""What one evaluation episode of an advised student costs, in training episodes, per learner
+(absent: 1). COMA's evaluation games are stepped together (``advising.evaluation``): measured
+0.048 on ``usar-4room`` (600 EAA-mistake episodes evaluated every 600 against every 3)."""
+
+
+def _eval_cost(doc: Mapping[str, Any]) -> float:
+    learner = next((name for name in EVAL_EPISODE_COST if name in doc), None)
+    return EVAL_EPISODE_COST[learner] if learner is not None else 1.0
+
 
 # --- estimates ------------------------------------------------------------------------------------
 
 
-def _work_units(stage: str, doc: Mapping[str, Any]) -> float:
+def work_units(stage: str, doc: Mapping[str, Any]) -> float:
     """How much work a cell is, in the unit its rate is measured in.
 
     train-teacher (COMA): training + evaluation episodes; (PPO): env steps of training;
     distill: episodes played (VIPER rollouts, teacher, held-out and evaluation episodes);
     advise and transfer: training episodes + evaluation episodes (two modes when the student has
-    a memory; a transfer of method nn-transfer trains no episode).
+    a memory; a transfer of method nn-transfer trains no episode), an evaluation episode counted
+    as :data:`EVAL_EPISODE_COST` training episodes; train-ltt likewise.
     """
     if stage == "train-teacher":
         if doc.get("learner") == "ppo":
@@ -115,7 +128,7 @@ def _work_units(stage: str, doc: Mapping[str, Any]) -> float:
     if stage == "train-ltt":  # at most: no session converges early
         s = doc["settings"]
         per_session = s["session_episodes"] * s["checkpoints"]
-        per_session += (s["checkpoints"] + 1) * doc["eval_episodes"]
+        per_session += (s["checkpoints"] + 1) * doc["eval_episodes"] * _eval_cost(doc)
         n_sessions = 2 * doc["perturbations"] * s["iterations"]
         return float(n_sessions * per_session + doc["reference_episodes"])
     if stage in ("advise", "transfer"):
@@ -123,7 +136,7 @@ def _work_units(stage: str, doc: Mapping[str, Any]) -> float:
         n_points = s["episodes"] // max(1, s["eval_every"]) + 1
         modes = 2 if doc.get("method") in ("eaa", "continue") else 1
         trained = 0 if doc.get("method") == "nn-transfer" else s["episodes"]
-        return float(trained + n_points * doc["eval_episodes"] * modes)
+        return float(trained + n_points * doc["eval_episodes"] * modes * _eval_cost(doc))
     return 0.0
 
 
@@ -140,7 +153,7 @@ def _measured_rates(store: ArtifactStore) -> dict[tuple[str, str, str], float]:
         if m.stage not in STAGES or not m.wall_time_s or m.wall_time_s <= 0:
             continue
         try:
-            u = _work_units(m.stage, m.config)
+            u = work_units(m.stage, m.config)
         except (KeyError, TypeError):
             continue
         key = _rate_key(m.stage, m.config)
@@ -176,7 +189,7 @@ class Estimate:
 def estimate(plan_: Plan, store: ArtifactStore, *, jobs: int = 1) -> Estimate:
     """Price the cells to do of ``plan_`` and fill in their ``estimate_s``.
 
-    A cell's time is its work (:func:`_work_units`) divided by the rate measured on the finished
+    A cell's time is its work (:func:`work_units`) divided by the rate measured on the finished
     cells in the store with the same stage, env and method (or learner); without any, the rate
     from :data:`RATES`. The wall time is the sum ÷ ``jobs``, or the longest dependency chain if
     that is longer.
@@ -195,7 +208,7 @@ def estimate(plan_: Plan, store: ArtifactStore, *, jobs: int = 1) -> Estimate:
         else:
             rate = RATES.get((pc.cell.stage, key[1]), _DEFAULT_RATE)
             pc.estimate_source = "table"
-        pc.estimate_s = _work_units(pc.cell.stage, pc.doc) / rate
+        pc.estimate_s = work_units(pc.cell.stage, pc.doc) / rate
         total += pc.estimate_s
         n, s = by_kind.get(pc.cell.kind, (0, 0.0))
         by_kind[pc.cell.kind] = (n + 1, s + pc.estimate_s)

@@ -596,3 +596,23 @@ def test_an_unreachable_ray_address_is_a_prompt_one_line_error(built, tmp_path, 
     assert result.exit_code == 1, result.output
     assert result.stderr.strip().startswith(f"error: cannot reach the Ray cluster at '{address}'")
     assert "check --address" in result.stderr  # before Ray is even imported (it is not here)
+
+
+def test_an_evaluation_episode_of_a_coma_student_costs_a_twentieth_of_a_training_one() -> None:
+    from dataclasses import asdict
+
+    from eaa_cli.stages.advise import AdviseConfig
+    from eaa_cli.sweep import EVAL_EPISODE_COST, work_units
+
+    def doc(method: str, family: str, learner: str) -> dict:
+        config = AdviseConfig(method=method, episodes=600, eval_every=3, eval_episodes=20)
+        return {**config.to_dict(family, learner), "settings": asdict(config.settings(family))}
+
+    points = 600 // 3 + 1
+    assert EVAL_EPISODE_COST["coma"] == 0.05
+    eaa = work_units("advise", doc("eaa", "4room", "coma"))
+    assert eaa == pytest.approx(600 + points * 20 * 2 * 0.05)  # the policy and deployed curves
+    aa = work_units("advise", doc("aa", "4room", "coma"))
+    assert aa == pytest.approx(600 + points * 20 * 0.05)  # one curve
+    sarsa = work_units("advise", doc("eaa", "hfo", "sarsa"))
+    assert sarsa == pytest.approx(600 + points * 20 * 2)  # played one at a time
