@@ -63,32 +63,36 @@ logger = logging.getLogger(__name__)
 
 OutcomeStatus = Literal["built", "reused", "failed", "skipped"]
 
-# Measured on the 2-core reference machine with one other CPU-heavy job (load average ≈ 2), from
-# the wall times in its store: work units per second (units: see work_units). Used only when the
-# store holds no comparable finished cell.
+# Measured on the 2-core reference machine with one other CPU-heavy job (load average ≈ 2): work
+# units (see work_units) per second of the cells of `eaa sweep fig4 fig5 fig6 fig7 --scale quick
+# --jobs 1` from an empty store (153 cells, 41 min), and of paper-scale 14-room cells. Used only
+# when the store holds no comparable finished cell.
 RATES: dict[tuple[str, str], float] = {
-    ("train-teacher", "usar-4room"): 178.0,  # 16,000 episodes + 81 × 50 evals in ~100 s
-    ("train-teacher", "usar-4room-norubble"): 157.0,
-    ("train-teacher", "usar-4room-rubble3"): 178.0,
-    ("train-teacher", "usar-14room"): 24.0,  # 40,000 episodes + 41 × 50 evals in 29 min
-    ("train-teacher", "pacman-classic"): 2350.0,  # env steps/s: 150 × 5,000 steps in 319 s
-    ("distill", "usar-4room"): 330.0,  # 15 × 100 rollouts + 800 episodes in ~5 s
-    ("distill", "usar-4room-norubble"): 380.0,
-    ("distill", "usar-4room-rubble3"): 330.0,
-    ("distill", "usar-14room"): 150.0,
-    ("distill", "pacman-classic"): 60.0,
-    ("advise", "usar-4room"): 195.0,  # 5,000 episodes + 201 × 20 × 2 evals in ~90 s (eaa)
-    ("advise", "usar-4room-norubble"): 195.0,
-    ("advise", "usar-4room-rubble3"): 195.0,
-    ("advise", "usar-14room"): 60.0,  # 16,000 episodes + 201 × 20 × 2 evals in ~7 min
-    ("advise", "pacman-classic"): 30.0,  # 100 episodes + 3 × 20 evals in 5.3 s
-    ("transfer", "usar-4room-rubble3"): 195.0,  # as advise on the 4-room layout
-    ("transfer", "usar-4room"): 195.0,
-    ("transfer", "usar-4room-norubble"): 195.0,
+    ("train-teacher", "usar-4room"): 580.0,  # 16,000 episodes + 81 × 50 evals in 34 s
+    ("train-teacher", "usar-4room-norubble"): 900.0,  # 16,000 episodes + 33 × 50 in 22 s
+    ("train-teacher", "usar-4room-rubble3"): 580.0,
+    ("train-teacher", "usar-14room"): 140.0,  # 40,000 episodes + 41 × 50 evals in 306 s
+    ("train-teacher", "pacman-classic"): 4500.0,  # env steps/s: 40 × 5,000 steps in 44 s
+    ("train-teacher", "hfo-2v2"): 165.0,
+    ("distill", "usar-4room"): 790.0,
+    ("distill", "usar-4room-norubble"): 790.0,
+    ("distill", "usar-4room-rubble3"): 790.0,
+    ("distill", "usar-14room"): 250.0,
+    ("distill", "pacman-classic"): 44.0,
+    ("distill", "hfo-2v2"): 138.0,
+    ("advise", "usar-4room"): 240.0,  # evaluation episodes at EVAL_EPISODE_COST
+    ("advise", "usar-4room-norubble"): 580.0,  # its students' episodes are short
+    ("advise", "usar-4room-rubble3"): 240.0,
+    ("advise", "usar-14room"): 64.0,  # 16,000 episodes in ≈ 250 s (paper scale)
+    ("advise", "pacman-classic"): 53.0,
+    ("advise", "hfo-2v2"): 190.0,  # evaluation played one episode at a time
+    ("transfer", "usar-4room-rubble3"): 250.0,
+    ("transfer", "usar-4room"): 250.0,
+    ("transfer", "usar-4room-norubble"): 580.0,
     # Learn to Teach: training + evaluation episodes of its sessions (upper bound: no session
-    # stops early); as advise, a little slower for the teacher's forward pass at every step
-    ("train-ltt", "usar-4room"): 195.0,
-    ("train-ltt", "usar-14room"): 60.0,
+    # stops early)
+    ("train-ltt", "usar-4room"): 250.0,
+    ("train-ltt", "usar-14room"): 105.0,
 }
 _DEFAULT_RATE = 50.0
 
