@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from eaa_cli.advising.student import EpisodeResult, Student, reflect_on_teacher
+from eaa_cli.advising.student import METHODS, EpisodeResult, Student, reflect_on_teacher
 from eaa_cli.advising.teacher import Teacher
 from eaa_cli.learners.policy import greedy_actions, sample_actions
 from eaa_cli.seeding import make_rng
@@ -32,6 +32,7 @@ __all__ = [
     "run_eval_team_games",
     "can_play_team_games",
     "play_eval_point",
+    "teacher_eval_results",
 ]
 
 
@@ -329,3 +330,30 @@ def play_eval_point(
     if not with_deployed:
         return policy, policy
     return policy, _play(student, env, seeds, deployed=True, vec=vec, follow=follow)
+
+
+def teacher_eval_results(
+    policy: Any, env: Any, seeds: list[int], *, vec: Any = None, team_envs: list[Any] | None = None
+) -> list[tuple[float, int]]:
+    """(return, length) of a teacher's greedy ``policy`` on evaluation episodes ``seeds``: the
+    reference a student evaluated on the same episodes is measured against.
+
+    ``policy`` is a teacher's network (any learner with the step interface); it is played as a
+    student without a teacher or an internal model would be, stepped together on ``vec`` or
+    ``team_envs`` where its learner allows it. It must not be in the middle of an episode (the
+    one-at-a-time path restarts its recurrent state).
+    """
+    agents = tuple(env.possible_agents)
+    alone = Student(
+        learner=policy,
+        agents=agents,
+        method=METHODS.get("none"),
+        n_features=env.obs_dim,
+        n_actions=env.n_actions,
+        input_mode="obs",
+    )
+    batched_vec = vec if hasattr(policy, "policy_rows") else None
+    batched_team = team_envs if can_play_team_games(alone) else None
+    return play_eval_point(
+        alone, env, seeds, with_deployed=False, vec=batched_vec, team_envs=batched_team
+    )[0]

@@ -41,7 +41,12 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
-from eaa_cli.advising.evaluation import can_play_team_games, play_eval_point, run_eval_episode
+from eaa_cli.advising.evaluation import (
+    can_play_team_games,
+    play_eval_point,
+    run_eval_episode,
+    teacher_eval_results,
+)
 from eaa_cli.advising.heuristics import HEURISTICS, Heuristic, HeuristicConfig, make_heuristic
 from eaa_cli.advising.ltt import SESSION_SEED_BASE, LttHeuristic
 from eaa_cli.advising.reflection import FeatureShift, Reflection
@@ -836,11 +841,18 @@ def run_student(
         "models": [m.to_dict() for m in student.models] if student.models is not None else [],
     }
     (out / MODEL_FILE).write_text(json.dumps(models_doc, indent=1, sort_keys=True))
+    # the reference: the teacher's network, greedy, on the same evaluation episodes (in the env
+    # the student trains in), played after training so that no advised episode is under way
+    reference = teacher_eval_results(
+        loaded.learner, eval_env, eval_seeds, vec=eval_vec, team_envs=team_envs
+    )
+    teacher_eval_return = float(np.mean([r for r, _ in reference]))
     (out / CURVES_FILE).write_text(
         json.dumps(
             {
                 "eval_every": settings.eval_every,
                 "eval_episodes": config.eval_episodes,
+                "teacher_eval_return": teacher_eval_return,
                 "points": curve,
                 "training": training,
                 "budget_exhaustion_episode": exhausted_at,
@@ -850,6 +862,7 @@ def run_student(
         )
     )
     metrics = _metrics(curve, settings, student, agents, exhausted_at, budget_left, clock, method)
+    metrics["teacher_eval_return"] = teacher_eval_return
     if teacher is not None and teacher.budget_per_agent:
         metrics["budget"] = settings.budget * n_agents  # the total; each agent had settings.budget
         metrics["budget_per_agent"] = settings.budget
