@@ -542,6 +542,8 @@ def test_sweep_builds_the_ltt_cell_with_the_stage_ids(store, trained, tmp_path: 
 
 
 def test_dry_run_prices_an_ltt_cell(store, tmp_path: Path, cli) -> None:
+    from eaa_cli.sweep import EVAL_EPISODE_COST
+
     pipes = tmp_path / "pipes"
     pipes.mkdir()
     (pipes / "scales.toml").write_text('[paper]\ndescription = "p"\n')
@@ -549,8 +551,9 @@ def test_dry_run_prices_an_ltt_cell(store, tmp_path: Path, cli) -> None:
     the_plan = plan([pipes / "lttfig.toml"], "paper", store)
     est = estimate(the_plan, store)
     [cell] = [pc for pc in the_plan.by_status("todo") if pc.cell.stage == "train-ltt"]
-    # 2 iterations x 2 sessions x (2*3 training + 4*2 evaluation episodes) + 100 reference
-    units = 2 * 2 * (6 + 8) + 100
+    # 2 iterations x 2 sessions x (2*3 training + 4*2 evaluation episodes, a COMA evaluation
+    # episode priced at EVAL_EPISODE_COST training episodes) + 100 reference
+    units = 2 * 2 * (6 + 8 * EVAL_EPISODE_COST["coma"]) + 100
     assert cell.estimate_s == pytest.approx(units / _ltt_rate(store))
     assert est.by_kind["ltt"][0] == 1
     result = cli("sweep", str(pipes / "lttfig.toml"), "--dry-run", store=store)
