@@ -414,25 +414,32 @@ def test_eval_games_refuse_mismatched_inputs(store: ArtifactStore) -> None:
         run_eval_team_games([env], run.student, [1], deployed=True, follow=[0.5])
 
 
-def test_a_run_reports_its_teacher_on_its_own_evaluation_episodes(store: ArtifactStore) -> None:
-    """curves.json and the metrics hold the teacher's greedy return on the run's evaluation
-    episodes: the reference to judge the student's curve against (the same starts)."""
-    from eaa_cli.advising.evaluation import run_eval_episode
+def _alone(policy, env):
+    """A student of ``policy`` with no teacher and no internal model (how a teacher is evaluated
+    alone)."""
     from eaa_cli.advising.student import METHODS, Student
-    from eaa_cli.seeding import child_seed
-    from eaa_cli.stages.teachers import load_teacher
 
-    manifest = _run(store, heuristic="early", budget=150, seed=4, eval_episodes=16)
-    teacher = load_teacher(store, "tiny-teacher")
-    env = teacher.make_env()
-    alone = Student(
-        learner=teacher.learner,
+    return Student(
+        learner=policy,
         agents=tuple(env.possible_agents),
         method=METHODS.get("none"),
         n_features=env.obs_dim,
         n_actions=env.n_actions,
         input_mode="obs",
     )
+
+
+def test_a_run_reports_its_teacher_on_its_own_evaluation_episodes(store: ArtifactStore) -> None:
+    """curves.json and the metrics hold the teacher's greedy return on the run's evaluation
+    episodes: the reference to judge the student's curve against (the same starts)."""
+    from eaa_cli.advising.evaluation import run_eval_episode
+    from eaa_cli.seeding import child_seed
+    from eaa_cli.stages.teachers import load_teacher
+
+    manifest = _run(store, heuristic="early", budget=150, seed=4, eval_episodes=16)
+    teacher = load_teacher(store, "tiny-teacher")
+    env = teacher.make_env()
+    alone = _alone(teacher.learner, env)
     seeds = [child_seed(4, "eval", k) for k in range(16)]
     returns = [run_eval_episode(env, alone, seed=s, deployed=False).episode_return for s in seeds]
     want = pytest.approx(sum(returns) / len(returns))
@@ -444,7 +451,6 @@ def test_the_teacher_reference_plays_the_episodes_a_teacher_alone_plays(
     store: ArtifactStore, action_recorder
 ) -> None:
     from eaa_cli.advising.evaluation import run_eval_episode, teacher_eval_results
-    from eaa_cli.advising.student import METHODS, Student
     from eaa_cli.stages.teachers import load_teacher
 
     teacher = load_teacher(store, "tiny-teacher")
@@ -452,14 +458,7 @@ def test_the_teacher_reference_plays_the_episodes_a_teacher_alone_plays(
     envs = [action_recorder(teacher.make_env()) for _ in seeds]
     together = teacher_eval_results(teacher.learner, teacher.make_env(), seeds, team_envs=envs)
     env = teacher.make_env()
-    alone = Student(
-        learner=teacher.learner,
-        agents=tuple(env.possible_agents),
-        method=METHODS.get("none"),
-        n_features=env.obs_dim,
-        n_actions=env.n_actions,
-        input_mode="obs",
-    )
+    alone = _alone(teacher.learner, env)
     for s, (ret, length), recorded in zip(seeds, together, envs, strict=True):
         one = action_recorder(teacher.make_env())
         res = run_eval_episode(one, alone, seed=s, deployed=False)
