@@ -46,7 +46,7 @@ from eaa_cli.advising.student import (  # noqa: E402
 )
 from eaa_cli.advising.teacher import Teacher  # noqa: E402
 from eaa_cli.errors import ArtifactNotFoundError  # noqa: E402
-from eaa_cli.events import EventWriter  # noqa: E402
+from eaa_cli.events import EventWriter, WriterLog  # noqa: E402
 from eaa_cli.learners.coma import ComaConfig  # noqa: E402
 from eaa_cli.seeding import child_seed, make_rng  # noqa: E402
 from eaa_cli.stages.advise import AdviseConfig  # noqa: E402
@@ -137,10 +137,7 @@ def time_run(
     with tempfile.TemporaryDirectory() as tmp:
         if logged:
             with EventWriter(Path(tmp) / "events.mcap", metadata={"bench": "1"}) as writer:
-
-                def log(event, at):
-                    writer.write(event, clock=at)
-
+                log = WriterLog(writer)  # as the advise stage logs
                 start = time.process_time()
                 _train(
                     env,

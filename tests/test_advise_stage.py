@@ -127,6 +127,31 @@ def test_the_original_update_is_one_option_away_and_changes_the_id(store: Artifa
     assert w["weight"] == pytest.approx(w["advantage"])  # the plain counterfactual advantage
 
 
+def test_advice_replay_keeps_imitating_the_advised_steps_after_the_budget_is_spent(
+    store: ArtifactStore,
+) -> None:
+    import dataclasses
+
+    from eaa_cli.stages.advise import ADVISED_COMA
+
+    replay = dataclasses.replace(ADVISED_COMA, advice_replay=100)
+    m = _run(store, heuristic="early", budget=40, method="aa", coma=replay)
+    curves = _curves(store, m)
+    assert curves["budget_exhaustion_episode"] is not None
+    assert curves["budget_exhaustion_episode"] <= 20  # so the later windows have no advice
+    assert m.config["coma"]["advice_replay"] == 100
+    windows = [p["learning"] for p in curves["points"][1:]]
+    for w in windows[1:]:
+        assert "advice" not in w  # no fresh advice any more, yet the replay goes on
+        assert w["replay"]["rows"] > 0 and 0.0 <= w["replay"]["agree"] <= 1.0
+    # over the run the replayed rows are the stored advised ones, many times over
+    assert sum(w["replay"]["rows"] for w in windows) > m.metrics["n_advice"]
+    plain = _run(store, heuristic="early", budget=40, method="aa")
+    assert plain.id != m.id
+    assert "advice_replay" not in plain.config["coma"]
+    assert all("replay" not in p.get("learning", {}) for p in _curves(store, plain)["points"])
+
+
 def test_budget_reaches_exactly_zero_and_the_exhaustion_episode_is_recorded(
     store: ArtifactStore,
 ) -> None:

@@ -287,6 +287,7 @@ def test_advise_and_transfer_build_their_stages_default_students(monkeypatch, cl
     cli(*base, "--from-run", "r", "--method", "continue", store=Path("unused"))
     cli(*base, "--from-run", "r", "--method", "continue", "--decay", "1", store=Path("unused"))
     cli(*base, "--teacher", "t", "--guided-advantage", "nonnegative", store=Path("unused"))
+    cli("advise", "--teacher", "t", "--advice-replay", "500", store=Path("unused"))
     assert [c.coma for c in seen] == [
         ADVISED_COMA,
         dataclasses.replace(ADVISED_COMA, guided_imitation=0.5),
@@ -294,8 +295,9 @@ def test_advise_and_transfer_build_their_stages_default_students(monkeypatch, cl
         CONTINUE_COMA,
         CONTINUE_COMA,
         dataclasses.replace(TRANSFER_COMA, guided_advantage="nonnegative"),
+        dataclasses.replace(ADVISED_COMA, advice_replay=500),
     ]
-    assert [c.reuse_decay for c in seen[2:]] == [1.0, CONTINUE_DECAY, 1.0, 1.0]
+    assert [c.reuse_decay for c in seen[2:6]] == [1.0, CONTINUE_DECAY, 1.0, 1.0]
 
 
 @pytest.mark.parametrize("bad", ["a/b", ".hidden", "0123456789ab"])

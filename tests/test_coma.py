@@ -540,7 +540,7 @@ def test_nonnegative_advantage_never_pushes_a_guided_action_down():
     actions = np.array([0, 1, 2, 3, 0, 1])
     q = rng.normal(size=(6, 4)).astype(np.float32)
     guided = np.array([True, True, True, False, False, False])
-    _, d_logits, parts = coma_module._policy_gradient(
+    _, d_logits, parts = coma_module.policy_gradient(
         logits, avail, actions, q, 0.1, guided, nonnegative=True
     )
     rows = np.arange(6)
@@ -565,10 +565,10 @@ def test_imitation_until_greedy_stops_where_the_network_already_agrees():
     actions[0] = 3 if greedy[0] != 3 else 1
     q = rng.normal(size=(8, 4)).astype(np.float32)
     guided = np.ones(8, bool)
-    _, _, always = coma_module._policy_gradient(
+    _, _, always = coma_module.policy_gradient(
         logits, avail, actions, q, 0.1, guided, imitation=1.0
     )
-    _, _, until = coma_module._policy_gradient(
+    _, _, until = coma_module.policy_gradient(
         logits, avail, actions, q, 0.1, guided, imitation=1.0, imitate_until_greedy=True
     )
     np.testing.assert_allclose(always["weight"], always["advantage"] + 1.0, rtol=1e-6)
@@ -903,3 +903,119 @@ def test_games_stepped_together_have_the_logits_of_their_own_episodes_bit_for_bi
             alone = learner.step_logits(obs[t, g])
             assert alone.tobytes() == together[t][g].tobytes(), (g, t)
             learner.record_actions(actions[t, g])
+
+
+# --------------------------------------------------------------------------------------------------
+# Advice replay (ComaConfig.advice_replay)
+# --------------------------------------------------------------------------------------------------
+
+
+def advised_batch(rng, n_steps, advised_rows, **kw):
+    batch = random_batch(rng, n_steps, obs_dim=16, state_dim=56, n_actions=6, **kw)
+    batch.sources = np.zeros(batch.actions.shape, np.int8)
+    for t, i in advised_rows:
+        batch.sources[t, i] = 1
+    return batch
+
+
+def replay_learner(capacity, seed=3, **config):
+    cfg = ComaConfig(advice_replay=capacity, **config)
+    return ComaLearner(cfg, obs_dim=16, state_dim=56, n_actions=6, seed=seed)
+
+
+def test_advice_replay_adds_the_autograd_imitation_gradient_of_the_stored_advised_steps():
+    rng = np.random.default_rng(4)
+    demo = advised_batch(rng, 6, [(0, 0), (2, 1), (3, 0), (5, 1)])
+    demo.sources[4, 0] = 2  # a reused step is not advice: not imitated by the replay
+    own = advised_batch(rng, 5, [])
+    learner = replay_learner(4, advice_replay_weight=0.7)
+    learner.update(demo)  # stored, nothing to replay yet
+    assert len(learner._replay) == 1 and learner._replay.episodes[0].advised.sum() == 4
+    plain = learner._compute_gradients(own)  # the episode's own gradient alone
+    own_grads = learner._actor.grad_flat.copy()
+    assert plain["actor_loss"] == pytest.approx(learner._compute_gradients(own)["actor_loss"])
+    stats = learner._replay_advice(own)
+    replay_grad = learner._actor.grad_flat - own_grads
+    # autograd of -0.7 * mean over the demo's rows of [advised] * log softmax(logits)[u]
+    learner.actor.requires_grad_(True)
+    learner.actor.zero_grad()
+    try:
+        inputs = torch.from_numpy(coma_module.actor_inputs(demo.obs, demo.actions, 6))
+        h = torch.zeros(2, 64)
+        loss = torch.zeros(())
+        avail = torch.from_numpy(demo.masks[:6] > 0)
+        advised = torch.from_numpy(demo.sources == 1)
+        for t in range(6):
+            x = torch.relu(learner.actor.fc1(inputs[t]))
+            h = learner.actor.rnn(x, h)
+            z = learner.actor.fc2(h)
+            soft = torch.softmax(z, dim=1) * avail[t]
+            pi = soft / soft.sum(dim=1, keepdim=True)
+            taken = pi[torch.arange(2), torch.from_numpy(demo.actions[t])]
+            loss = loss - (0.7 * advised[t] * torch.log(taken)).sum()
+        (loss / 12).backward()
+        want = np.concatenate([p.grad.numpy().ravel() for p in learner.actor.parameters()])
+    finally:
+        learner.actor.requires_grad_(False)
+    np.testing.assert_allclose(replay_grad, want, rtol=1e-4, atol=1e-7)
+    assert stats["replay/rows"] == 4 and 0 <= stats["replay/agree"] <= 4
+    assert len(learner._replay) == 1  # an episode without advice is not stored
+
+
+def test_advice_replay_is_round_robin_over_a_fifo_of_its_capacity():
+    rng = np.random.default_rng(5)
+    learner = replay_learner(2)
+    rows = []
+    for k in range(4):  # episodes with 1, 2, 3 and 4 advised rows
+        stats = learner.update(advised_batch(rng, 5, [(t, 0) for t in range(k + 1)]))
+        rows.append(stats["replay/rows"])
+    # each update replays before it stores: nothing, then the 1-row episode twice (the buffer is
+    # [1] then [1, 2]), then the 2-row one; storing the 3- and 4-row episodes dropped the oldest
+    assert rows == [0, 1, 1, 2]
+    assert len(learner._replay) == 2
+    assert sorted(int(d.advised.sum()) for d in learner._replay.episodes) == [3, 4]
+    seen = [learner.update(advised_batch(rng, 5, []))["replay/rows"] for _ in range(4)]
+    assert sorted(seen) == [3, 3, 4, 4] and seen[0] != seen[1]
+
+
+def test_advice_replay_raises_the_advised_actions_after_the_advice_stops():
+    rng = np.random.default_rng(6)
+    demo = advised_batch(rng, 8, [(t, i) for t in range(8) for i in range(2)])
+    probs = {}
+    for capacity in (0, 8):
+        learner = replay_learner(capacity, seed=1, lr_actor=1e-3)
+        learner.update(demo)
+        for _ in range(60):  # own episodes only, with no reward
+            own = advised_batch(rng, 5, [])
+            own.rewards[:] = 0.0
+            learner.update(own)
+        logits, _ = coma_module.actor_forward(
+            learner._actor.params, coma_module.actor_inputs(demo.obs, demo.actions, 6)
+        )
+        p = coma_module.policy_probs(logits, demo.masks[:8], 0.0)
+        probs[capacity] = float(np.take_along_axis(p, demo.actions[..., None], -1).mean())
+    assert probs[8] > probs[0] + 0.2
+
+
+def test_advice_replay_resumes_bit_exactly_and_validates():
+    rng = np.random.default_rng(7)
+    batches = [advised_batch(rng, 4, [(0, 0), (1, 1)]) for _ in range(6)]
+    learner = replay_learner(3)
+    for b in batches[:3]:
+        learner.update(b)
+    buffer = io.BytesIO()
+    torch.save(learner.state_dict(), buffer)
+    buffer.seek(0)
+    resumed = replay_learner(3, seed=9)
+    resumed.load_state_dict(torch.load(buffer, weights_only=True))
+    for b in batches[3:]:
+        learner.update(b)
+        resumed.update(b)
+    assert np.array_equal(learner._actor.flat, resumed._actor.flat)
+    assert "advice_replay" not in fake_learner().state_dict()  # the teachers' state is unchanged
+    with pytest.raises(ConfigError, match="'advice_replay' must be an int >= 0"):
+        ComaConfig(advice_replay=-1)
+    with pytest.raises(ConfigError, match="'advice_replay_weight' must be a float >= 0"):
+        ComaConfig(advice_replay_weight=-0.5)
+    doc = id_document({"coma": dataclasses.asdict(ComaConfig())})
+    assert "advice_replay" not in doc["coma"] and "advice_replay_weight" not in doc["coma"]

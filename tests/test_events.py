@@ -39,6 +39,7 @@ from eaa_cli.events import (
     ExplanationEvent,
     Reject,
     Reuse,
+    WriterLog,
     format_event,
     format_path,
     json_schema,
@@ -299,6 +300,48 @@ def test_same_events_give_byte_identical_files(tmp_path):
     c = write_log(tmp_path / "c.mcap", ONE_OF_EACH, metadata={"seed": "1"}, flush_every=1)
     assert a.read_bytes() != c.read_bytes()
     assert open_log(a).metadata == dict(sorted(meta.items()))
+
+
+@pytest.mark.parametrize("cache", [4096, 3])
+def test_write_reuse_writes_the_bytes_of_a_reuse_event(tmp_path, monkeypatch, cache):
+    import eaa_cli.events.log as log_module
+
+    monkeypatch.setattr(log_module, "_REUSE_CACHE", cache)  # 3: the cache is cleared and refilled
+    rng = np.random.default_rng(0)
+    calls = []
+    for k in range(400):
+        memory = rng.random() < 0.3
+        calls.append(
+            {
+                "episode": int(rng.integers(0, 10**7)) if k % 7 else np.int64(k),
+                "step": int(rng.integers(0, 200)),
+                "agent": str(rng.choice(["medic", "engineer", 'a "quoted" agent'])),
+                "leaf_id": -1 if memory else int(rng.integers(0, 6)),
+                "action": np.int64(rng.integers(0, 6)) if k % 5 == 0 else int(rng.integers(0, 6)),
+                "explanation_ids": [] if memory else [int(x) for x in rng.integers(0, 4, k % 3)],
+                "memory_key": f"{int(rng.integers(0, 4)):012x}" if memory else None,
+                "clock": 3 * k + int(rng.integers(0, 2)),
+            }
+        )
+    events = [(c["clock"], Reuse(**{k: v for k, v in c.items() if k != "clock"})) for c in calls]
+    last = Episode(episode=0, episode_return=0.0, length=3, terminated=True)
+    slow = write_log(tmp_path / "slow.mcap", events, flush_every=1)
+    fast_path = tmp_path / "fast.mcap"
+    with EventWriter(fast_path, metadata={"seed": "0"}) as w:
+        log = WriterLog(w)
+        for c in calls:
+            log.reuse(**c)
+        log(last, clock=calls[-1]["clock"] + 1)
+    with EventWriter(tmp_path / "slow2.mcap", metadata={"seed": "0"}) as w:
+        for clock, event in events:
+            w.write(event, clock=clock)
+        w.write(last, clock=calls[-1]["clock"] + 1)
+    assert fast_path.read_bytes() == (tmp_path / "slow2.mcap").read_bytes()
+    assert [e for _, e in read_events(slow)] == [e for _, e in read_events(fast_path)][:-1]
+    with EventWriter(tmp_path / "bad.mcap") as w, pytest.raises(TypeError, match="must be an int"):
+        w.write_reuse(
+            episode=0, step=0, agent="medic", leaf_id=1, action=2.0, explanation_ids=[], clock=0
+        )
 
 
 def test_nan_and_inf_are_written_as_null_and_numpy_scalars_as_numbers(tmp_path):

@@ -65,7 +65,9 @@ __all__ = [
 logger = logging.getLogger(__name__)
 
 EventLog = Callable[[Any, int], None]
-"""``log(event, clock)``: where a run's events go."""
+"""``log(event, clock)``: where a run's events go. A ``log`` with a ``reuse`` method
+(:class:`eaa_cli.events.WriterLog`) gets the ``/reuse`` events through it, as keywords, instead of
+as event objects."""
 
 OWN, ADVICE, REUSE = 0, 1, 2
 """Who decided an executed action (the ``sources`` a learner's recorder gets per step): the
@@ -613,10 +615,21 @@ def _reuse(
     counts[2] += 1
     student.n_reuse[i] += 1
     if log is not None:
-        log(
-            Reuse(episode=episode_idx, step=t, agent=student.agents[i], action=action, **where),
-            clock + t,
-        )
+        fast = getattr(log, "reuse", None)  # events.WriterLog: the same bytes, no event object
+        if fast is not None:
+            fast(
+                episode=episode_idx,
+                step=t,
+                agent=student.agents[i],
+                action=action,
+                clock=clock + t,
+                **where,
+            )
+        else:
+            log(
+                Reuse(episode=episode_idx, step=t, agent=student.agents[i], action=action, **where),
+                clock + t,
+            )
 
 
 def _reject(

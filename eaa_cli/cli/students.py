@@ -136,6 +136,17 @@ ImitationUntilOpt = Annotated[
         show_default=False,
     ),
 ]
+AdviceReplayOpt = Annotated[
+    int | None,
+    typer.Option(
+        "--advice-replay",
+        min=0,
+        metavar="EPISODES",
+        help="COMA students: keep the last N episodes with advice and imitate their advised "
+        "steps again after every update, also once the budget is spent (0 = off)." + _PER_STAGE,
+        show_default=False,
+    ),
+]
 GuidedAdvantageOpt = Annotated[
     GuidedAdvantage | None,
     typer.Option(
@@ -153,14 +164,16 @@ def _student_coma(
     of: ImitationOf | None,
     until: ImitationUntil | None,
     advantage: GuidedAdvantage | None,
+    replay: int | None = None,
 ) -> Any:
-    """``base`` (the stage's default ComaConfig) with the guided-step options that were given
-    applied."""
+    """``base`` (the stage's default ComaConfig) with the options of learning from advice that
+    were given applied."""
     given = {
         "guided_imitation": imitation,
         "guided_imitation_of": None if of is None else of.value,
         "guided_imitation_until": None if until is None else until.value,
         "guided_advantage": None if advantage is None else advantage.value,
+        "advice_replay": replay,
     }
     return dataclasses.replace(base, **{k: v for k, v in given.items() if v is not None})
 
@@ -303,6 +316,7 @@ def advise_cmd(
     imitation_of: ImitationOfOpt = None,
     imitation_until: ImitationUntilOpt = None,
     guided_advantage: GuidedAdvantageOpt = None,
+    advice_replay: AdviceReplayOpt = None,
     name: NameOpt = None,
     sets: SetOpt = None,
     config_file: ConfigFileOpt = None,
@@ -321,7 +335,12 @@ def advise_cmd(
     config = AdviseConfig(
         ppo=dataclasses.replace(ADVISED_PPO, train_on=train_on.value),
         coma=_student_coma(
-            ADVISED_COMA, imitation, imitation_of, imitation_until, guided_advantage
+            ADVISED_COMA,
+            imitation,
+            imitation_of,
+            imitation_until,
+            guided_advantage,
+            advice_replay,
         ),
         heuristic=heuristic.value,
         method=method.value,
@@ -495,6 +514,7 @@ def transfer_cmd(
     imitation_of: ImitationOfOpt = None,
     imitation_until: ImitationUntilOpt = None,
     guided_advantage: GuidedAdvantageOpt = None,
+    advice_replay: AdviceReplayOpt = None,
     name: NameOpt = None,
     sets: SetOpt = None,
     config_file: ConfigFileOpt = None,
@@ -527,7 +547,12 @@ def transfer_cmd(
         reuse_decay=decay,
         seed=seed,
         coma=_student_coma(
-            transfer_coma(method.value), imitation, imitation_of, imitation_until, guided_advantage
+            transfer_coma(method.value),
+            imitation,
+            imitation_of,
+            imitation_until,
+            guided_advantage,
+            advice_replay,
         ),
     )
     config = with_overrides(config, sets, config_file, "transfer")

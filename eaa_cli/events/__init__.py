@@ -74,6 +74,7 @@ from eaa_cli.events.log import (
     TIME_METADATA,
     EventLog,
     EventWriter,
+    WriterLog,
     open_log,
     read_events,
 )
@@ -109,6 +110,7 @@ __all__ = [
     "Event",
     "EventLog",
     "EventWriter",
+    "WriterLog",
     "Explanation",  # deprecated alias of ExplanationEvent (kept for existing imports)
     "ExplanationEvent",
     "Reject",

@@ -13,7 +13,7 @@ import logging
 import operator
 import struct
 from collections import Counter
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from functools import cached_property
 from pathlib import Path
 from typing import IO, Any
@@ -34,6 +34,7 @@ from eaa_cli.events.schema import (
     SPECS_BY_TYPE,
     Event,
     EventSpec,
+    Reuse,
 )
 
 __all__ = [
@@ -48,6 +49,7 @@ __all__ = [
     "TIME_METADATA",
     "EventLog",
     "EventWriter",
+    "WriterLog",
     "open_log",
     "read_events",
 ]
@@ -64,6 +66,7 @@ NS_PER_CLOCK = 1_000_000
 TIME_METADATA = "eaa.time"
 """the metadata record that says how the file's ``log_time`` maps to the logical clock"""
 _NS_PER_EVENT = NS_PER_CLOCK // CLOCK_RESOLUTION
+_REUSE_CACHE = 4096  # encoded /reuse payload parts kept by EventWriter.write_reuse
 _TIME_RECORD = {"epoch_ns": str(TIME_EPOCH_NS), "ns_per_log_time": str(_NS_PER_EVENT)}
 DEFAULT_CHUNK_SIZE = 1024 * 1024
 """uncompressed bytes after which a chunk is closed even without flush() (mcap's default, 1 MiB)."""
@@ -135,6 +138,7 @@ class EventWriter:
         self.flush_every = flush_every
         self.n_messages = 0
         self.n_episodes = 0
+        self._reuse_parts: dict[tuple[Any, ...], tuple[bytes, bytes]] = {}
         self._stream: IO[bytes] | None = None
         self._writer: ChunkWriter | None = None
         self._channels: dict[str, int] = {}
@@ -206,13 +210,78 @@ class EventWriter:
         -------
         int : ``clock * CLOCK_RESOLUTION + k``, k = events already written at this clock.
         """
+        assert self._writer is not None and not self._closed, (
+            f"{self.path}: call open() (or use 'with EventWriter(...)') before write()"
+        )
+        cls = type(event)
+        channel = self._by_type.get(cls) or self._channel_of(cls)
+        data = orjson.dumps(channel[0].to_payload(event), option=orjson.OPT_SORT_KEYS)
+        return self._write_data(cls, data, clock)
+
+    def write_reuse(
+        self,
+        *,
+        episode: int,
+        step: int,
+        agent: str,
+        leaf_id: int,
+        action: int,
+        explanation_ids: Sequence[int],
+        memory_key: str | None = None,
+        clock: int,
+    ) -> int:
+        """``write(Reuse(...), clock=clock)`` without building the event: the same bytes.
+
+        A reusing student logs one ``/reuse`` per reused agent-step, most of them repeating the
+        same branch, so the payload around ``episode`` and ``step`` is encoded once per (agent,
+        leaf, action, explanations, memory key) and kept (up to ``_REUSE_CACHE`` of them).
+        """
+        key = (agent, leaf_id, action, tuple(explanation_ids), memory_key)
+        parts = self._reuse_parts.get(key)
+        if parts is None:
+            parts = self._encode_reuse_parts(key)
+        if type(episode) is not int:
+            episode = operator.index(episode)
+        if type(step) is not int:
+            step = operator.index(step)
+        head, mid = parts
+        return self._write_data(Reuse, b"%b%d%b%d}" % (head, episode, mid, step), clock)
+
+    def _encode_reuse_parts(self, key: tuple[Any, ...]) -> tuple[bytes, bytes]:
+        agent, leaf_id, action, explanation_ids, memory_key = key
+        # the payload with marker values; sorted keys put "episode" before "step", "step" last
+        data = orjson.dumps(
+            SPECS_BY_TYPE[Reuse].to_payload(
+                Reuse(
+                    episode=0,
+                    step=0,
+                    agent=agent,
+                    leaf_id=leaf_id,
+                    action=action,
+                    explanation_ids=list(explanation_ids),
+                    memory_key=memory_key,
+                )
+            ),
+            option=orjson.OPT_SORT_KEYS,
+        )
+        head, sep, rest = data.partition(b'"episode":0,')
+        mid, sep2, tail = rest.rpartition(b'"step":0')
+        assert sep and sep2 and tail == b"}", data
+        parts = (head + b'"episode":', b"," + mid + b'"step":')
+        if len(self._reuse_parts) >= _REUSE_CACHE:
+            self._reuse_parts.clear()
+        self._reuse_parts[key] = parts
+        return parts
+
+    def _write_data(self, cls: type, data: bytes, clock: int) -> int:
+        """Append an event of type ``cls`` whose payload is already encoded (:meth:`write`)."""
         writer = self._writer
         assert writer is not None and not self._closed, (
             f"{self.path}: call open() (or use 'with EventWriter(...)') before write()"
         )
-        channel = self._by_type.get(type(event))
+        channel = self._by_type.get(cls)
         if channel is None:
-            channel = self._channel_of(type(event))
+            channel = self._channel_of(cls)
         spec, channel_id = channel
         if type(clock) is not int:
             clock = operator.index(clock)
@@ -228,7 +297,6 @@ class EventWriter:
             assert clock >= 0, f"event clock must be >= 0; got {clock}"
             self._last_clock, self._clock_seq = clock, 0
         log_time = clock * CLOCK_RESOLUTION + self._clock_seq
-        data = orjson.dumps(spec.to_payload(event), option=orjson.OPT_SORT_KEYS)
         self.n_messages += 1
         file_time = TIME_EPOCH_NS + log_time * _NS_PER_EVENT
         writer.add_message(channel_id, file_time, data, file_time, self.n_messages)
@@ -279,6 +347,21 @@ class EventWriter:
         )
         self._channels[spec.schema_name] = channel_id
         return channel_id
+
+
+class WriterLog:
+    """The ``log(event, clock)`` callback of an advised run, writing to an open
+    :class:`EventWriter`; ``log.reuse(...)`` writes a ``/reuse`` without building the event
+    (:meth:`EventWriter.write_reuse`), which the student's loop uses where it has one."""
+
+    __slots__ = ("_write", "reuse")
+
+    def __init__(self, writer: EventWriter) -> None:
+        self._write = writer.write
+        self.reuse = writer.write_reuse
+
+    def __call__(self, event: Event, clock: int) -> None:
+        self._write(event, clock=clock)
 
 
 # --------------------------------------------------------------------------------------------------

@@ -65,20 +65,22 @@ from __future__ import annotations
 import copy
 import logging
 from dataclasses import asdict, dataclass
-from typing import Any, Literal, TypedDict
+from typing import Any, Literal
 
 import numpy as np
 import torch
 from numpy.typing import NDArray
 from torch import nn
 
-from eaa_cli.errors import ConfigError, is_real
+from eaa_cli.errors import ConfigError, is_int, is_real
+from eaa_cli.learners.advice_replay import AdviceReplay
 from eaa_cli.learners.coma_nets import (
     Activations,
     ActorGames,
     ComaActor,
     ComaCritic,
     FlatParams,
+    Params,
     RMSprop,
     RolloutWeights,
     actor_backward,
@@ -89,6 +91,7 @@ from eaa_cli.learners.coma_nets import (
     critic_forward,
     critic_inputs,
     gru_step,
+    policy_gradient,
     rollout_weights,
 )
 from eaa_cli.learners.policy import (
@@ -180,6 +183,15 @@ class ComaConfig:
     """the policy-gradient weight of guided steps: the counterfactual advantage as for any step
     (the original), or ``max(A, 0)``, so that a critic that over-rates the overridden action
     never pushes the guided action down"""
+    advice_replay: int = 0
+    """capacity, in episodes, of a buffer of the training episodes that held fresh teacher advice;
+    after each update's own gradients the actor also takes an imitation gradient
+    ``−advice_replay_weight·mean log π(u)`` on the advised steps of one stored episode (round
+    robin, oldest first; the buffer drops its oldest episode when full), so the demonstrations
+    keep training the network after the budget is spent (after DQfD's permanent demonstration
+    data, Hester et al., AAAI 2018). 0 = no buffer (the original)"""
+    advice_replay_weight: float = 1.0
+    """weight of the imitation term on replayed advised steps (``advice_replay``)"""
 
     def __post_init__(self) -> None:
         for name in ("rnn_hidden_dim", "critic_dim", "target_update_cycle"):
@@ -217,6 +229,15 @@ class ComaConfig:
                 f"'guided_advantage' must be one of counterfactual, nonnegative; got "
                 f"{self.guided_advantage!r}."
             )
+        if not is_int(self.advice_replay) or self.advice_replay < 0:
+            raise ConfigError(
+                f"'advice_replay' must be an int >= 0 (episodes; 0 = off); got "
+                f"{self.advice_replay!r}."
+            )
+        if not is_real(self.advice_replay_weight) or not self.advice_replay_weight >= 0:
+            raise ConfigError(
+                f"'advice_replay_weight' must be a float >= 0; got {self.advice_replay_weight!r}."
+            )
 
 
 GUIDED_DEFAULTS: dict[str, Any] = {
@@ -224,8 +245,11 @@ GUIDED_DEFAULTS: dict[str, Any] = {
     "guided_imitation_of": "advice+reuse",
     "guided_imitation_until": "always",
     "guided_advantage": "counterfactual",
+    "advice_replay": 0,
+    "advice_replay_weight": 1.0,
 }
-"""The guided-step fields at the original's values (the :class:`ComaConfig` defaults)."""
+"""The fields of learning from advice (guided steps, advice replay) at the original's values (the
+:class:`ComaConfig` defaults)."""
 
 
 def id_document(doc: dict[str, Any]) -> dict[str, Any]:
@@ -302,78 +326,6 @@ def epsilon_at(config: ComaConfig, n_train_episodes: int) -> float:
             break
         eps = eps - config.epsilon_anneal
     return eps
-
-
-class _GradientRows(TypedDict):
-    """Per-row statistics of :func:`_policy_gradient` (rows = agent-steps)."""
-
-    advantage: NDArray[np.floating[Any]]
-    weight: NDArray[np.floating[Any]]
-    pi_taken: NDArray[np.floating[Any]]
-    agree: NDArray[np.bool_]
-
-
-def _policy_gradient(
-    logits: NDArray[np.float32],
-    avail: NDArray[np.bool_],
-    actions: NDArray[np.int64],
-    q: NDArray[np.float32],
-    epsilon: float,
-    guided: NDArray[np.bool_] | None = None,
-    *,
-    imitation: float = 0.0,
-    imitate: NDArray[np.bool_] | None = None,
-    imitate_until_greedy: bool = False,
-    nonnegative: bool = False,
-) -> tuple[float, NDArray[np.float32], _GradientRows]:
-    """COMA actor loss ``−mean w·log π(u)`` and its gradient w.r.t. the logits (rows = agent-steps).
-
-    π is :func:`policy_probs`; ``A = Q(u) − Σ_a π(a)·Q(a)`` is a constant. The weight ``w`` is
-    ``A`` on the learner's own rows; on ``guided`` rows (advised or reused actions) it is ``A``
-    (or ``max(A, 0)`` with ``nonnegative``) plus ``imitation``, so the loss gains the imitation
-    term ``−imitation·mean_rows guided·log π(u)``. The imitation applies to the ``imitate`` rows
-    (default: all guided rows) and, with ``imitate_until_greedy``, only to those whose action is
-    not the greedy one of ``logits`` (over the available actions). Rows whose executed action is
-    unavailable contribute 0 to the loss and to the gradient. Also returns the rows' ``advantage``,
-    ``weight``, ``pi_taken`` and ``agree`` (the executed action is the greedy one), for the
-    learner's statistics.
-    """
-    n_rows = logits.shape[0]
-    rows = np.arange(n_rows)
-    e = np.exp(logits - logits.max(axis=1, keepdims=True))
-    soft = e / e.sum(axis=1, keepdims=True)
-    n_avail = np.maximum(avail.sum(axis=1, keepdims=True), 1).astype(np.float32)
-    masked = ((1.0 - epsilon) * soft + epsilon / n_avail) * avail
-    total = np.maximum(masked.sum(axis=1, keepdims=True), np.finfo(np.float32).tiny)
-    pi = masked / total
-    valid = avail[rows, actions]
-    pi_taken = np.where(valid, pi[rows, actions], 1.0)
-    advantage = q[rows, actions] - (q * pi).sum(axis=1)
-    agree = np.where(avail, logits, -np.inf).argmax(axis=1) == actions
-    weight = advantage
-    if guided is not None and (imitation or nonnegative):
-        guided_weight = np.maximum(advantage, 0.0) if nonnegative else advantage
-        imitate = guided if imitate is None else imitate
-        if imitate_until_greedy:
-            imitate = imitate & ~agree
-        weight = np.where(guided, guided_weight, advantage) + np.where(
-            imitate, np.float32(imitation), np.float32(0.0)
-        )
-    loss = float(-(weight * np.log(pi_taken)).mean())
-    # dLoss/dlog π(u), then back through π = masked / Σ masked, the ε-mix and the softmax
-    c = np.where(valid, -weight / n_rows, 0.0).astype(np.float32)
-    d_masked = -(c[:, None] / total) * avail
-    masked_taken = np.where(valid, masked[rows, actions], 1.0)
-    d_masked[rows, actions] += c / masked_taken
-    d_soft = (1.0 - epsilon) * d_masked
-    d_logits = soft * (d_soft - (d_soft * soft).sum(axis=1, keepdims=True))
-    parts: _GradientRows = {
-        "advantage": advantage,
-        "weight": weight,
-        "pi_taken": np.where(valid, pi_taken, 0.0),
-        "agree": agree,
-    }
-    return loss, d_logits.astype(np.float32, copy=False), parts
 
 
 # --------------------------------------------------------------------------------------------------
@@ -484,6 +436,15 @@ class ComaLearner:
         self._trace: list[Activations] = []
         self._trace_actions: list[NDArray[np.int64]] = []
         self._trace_version = -1
+        self._replay = AdviceReplay(config.advice_replay)
+        self._replay_grad_flat = np.zeros_like(self._actor.grad_flat)
+        self._replay_grads: Params = []  # views of _replay_grad_flat, shaped as the parameters
+        offset = 0
+        for a in self._actor.params:
+            self._replay_grads.append(
+                self._replay_grad_flat[offset : offset + a.size].reshape(a.shape)
+            )
+            offset += a.size
 
     # --- exploration schedule -------------------------------------------------------------------
 
@@ -663,7 +624,7 @@ class ComaLearner:
             else np.asarray(batch.sources, dtype=np.int64).reshape(n_rows)
         )
         flat_logits = logits.reshape(n_rows, n_actions)
-        actor_loss, d_logits, parts = _policy_gradient(
+        actor_loss, d_logits, parts = policy_gradient(
             flat_logits,
             avail,
             u,
@@ -701,6 +662,44 @@ class ComaLearner:
             ),
         }
 
+    def _replay_advice(self, batch: EpisodeBatch) -> dict[str, float]:
+        """``advice_replay``: add to the actor's gradient the imitation gradient of the advised
+        steps of the replay's next episode, then keep ``batch`` if it holds fresh advice. Returns
+        ``replay/rows`` (advised steps replayed) and ``replay/agree`` (how many of them have the
+        network's greedy action before this update)."""
+        stats = {"replay/rows": 0.0, "replay/agree": 0.0}
+        demo = self._replay.next()
+        if demo is not None:
+            n_steps, n_agents, n_actions = demo.actions.shape[0], self.n_agents, self.n_actions
+            n_rows = n_steps * n_agents
+            logits, cache = actor_forward(
+                self._actor.params, actor_inputs(demo.obs, demo.actions, n_actions)
+            )
+            advised = demo.advised.reshape(n_rows)
+            _, d_logits, parts = policy_gradient(
+                logits.reshape(n_rows, n_actions),
+                demo.masks.reshape(n_rows, n_actions) > 0,
+                demo.actions.reshape(n_rows),
+                np.zeros((n_rows, n_actions), dtype=np.float32),
+                0.0,  # the network's own softmax, no ε-mix
+                advised,
+                imitation=self.config.advice_replay_weight,
+            )
+            actor_backward(
+                self._actor.params,
+                cache,
+                d_logits.reshape(n_steps, n_agents, n_actions),
+                self._replay_grads,
+            )
+            self._actor.grad_flat += self._replay_grad_flat
+            stats["replay/rows"] = float(advised.sum())
+            stats["replay/agree"] = float(parts["agree"][advised].sum())
+        if batch.sources is not None:
+            advised_steps = np.asarray(batch.sources) == SOURCES.index("advice")
+            if advised_steps.any():
+                self._replay.add(batch.obs, batch.actions, batch.masks, advised_steps)
+        return stats
+
     def update(self, batch: EpisodeBatch) -> dict[str, float]:
         """One COMA update on one episode: a critic step, then an actor step with the pre-update Q.
 
@@ -711,6 +710,8 @@ class ComaLearner:
         """
         cfg = self.config
         stats = self._compute_gradients(batch)
+        if cfg.advice_replay > 0:
+            stats.update(self._replay_advice(batch))
         # The actor's gradient only depends on the pre-update critic, so both steps can follow.
         critic_norm = clip_grad_norm_(self._critic.grad_flat, cfg.grad_norm_clip)
         self.critic_optimizer.step()
@@ -761,6 +762,11 @@ class ComaLearner:
             "train_step": self.train_step,
             "n_train_episodes": self.n_train_episodes,
             "epsilon": self._epsilon,
+            **(
+                {"advice_replay": self._replay.state_dict()}
+                if self.config.advice_replay > 0
+                else {}
+            ),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -780,6 +786,9 @@ class ComaLearner:
         self.train_step = int(state["train_step"])
         self.n_train_episodes = int(state["n_train_episodes"])
         self._epsilon = float(state["epsilon"])
+        self._replay = AdviceReplay(self.config.advice_replay)
+        if "advice_replay" in state:
+            self._replay.load_state_dict(state["advice_replay"])
         self._version += 1
         self._weights = None
 

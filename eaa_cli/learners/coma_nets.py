@@ -2,15 +2,15 @@
 
 The actor and critic of ``spec/usar_original.md`` §2 as torch modules whose names equal the
 original's (so the authors' state dicts load), the builders of their inputs, and the update's math
-in numpy: forward passes with hand-derived backward passes over one flat parameter buffer, torch's
-gradient clipping and RMSprop step. The algorithm that uses them is :mod:`eaa_cli.learners.coma`,
-which re-exports the public names.
+in numpy: forward passes with hand-derived backward passes over one flat parameter buffer, the
+actor loss's gradient on the logits, torch's gradient clipping and RMSprop step. The algorithm
+that uses them is :mod:`eaa_cli.learners.coma`, which re-exports the public names.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 import torch
@@ -31,6 +31,8 @@ __all__ = [
     "critic_backward",
     "actor_forward",
     "actor_backward",
+    "GradientRows",
+    "policy_gradient",
     "RolloutWeights",
     "rollout_weights",
     "gru_step",
@@ -299,6 +301,81 @@ def actor_backward(
     np.sum(d_gh2, axis=0, out=g_b_hh)
     np.matmul(d_logits2.T, hs[1:].reshape(flat, -1), out=g_w2)
     np.sum(d_logits2, axis=0, out=g_b2)
+
+
+# --- the actor's loss on the logits
+
+
+class GradientRows(TypedDict):
+    """Per-row statistics of :func:`policy_gradient` (rows = agent-steps)."""
+
+    advantage: NDArray[np.floating[Any]]
+    weight: NDArray[np.floating[Any]]
+    pi_taken: NDArray[np.floating[Any]]
+    agree: NDArray[np.bool_]
+
+
+def policy_gradient(
+    logits: NDArray[np.float32],
+    avail: NDArray[np.bool_],
+    actions: NDArray[np.int64],
+    q: NDArray[np.float32],
+    epsilon: float,
+    guided: NDArray[np.bool_] | None = None,
+    *,
+    imitation: float = 0.0,
+    imitate: NDArray[np.bool_] | None = None,
+    imitate_until_greedy: bool = False,
+    nonnegative: bool = False,
+) -> tuple[float, NDArray[np.float32], GradientRows]:
+    """COMA actor loss ``−mean w·log π(u)`` and its gradient w.r.t. the logits (rows = agent-steps).
+
+    π is :func:`policy_probs`; ``A = Q(u) − Σ_a π(a)·Q(a)`` is a constant. The weight ``w`` is
+    ``A`` on the learner's own rows; on ``guided`` rows (advised or reused actions) it is ``A``
+    (or ``max(A, 0)`` with ``nonnegative``) plus ``imitation``, so the loss gains the imitation
+    term ``−imitation·mean_rows guided·log π(u)``. The imitation applies to the ``imitate`` rows
+    (default: all guided rows) and, with ``imitate_until_greedy``, only to those whose action is
+    not the greedy one of ``logits`` (over the available actions). Rows whose executed action is
+    unavailable contribute 0 to the loss and to the gradient. Also returns the rows' ``advantage``,
+    ``weight``, ``pi_taken`` and ``agree`` (the executed action is the greedy one), for the
+    learner's statistics.
+    """
+    n_rows = logits.shape[0]
+    rows = np.arange(n_rows)
+    e = np.exp(logits - logits.max(axis=1, keepdims=True))
+    soft = e / e.sum(axis=1, keepdims=True)
+    n_avail = np.maximum(avail.sum(axis=1, keepdims=True), 1).astype(np.float32)
+    masked = ((1.0 - epsilon) * soft + epsilon / n_avail) * avail
+    total = np.maximum(masked.sum(axis=1, keepdims=True), np.finfo(np.float32).tiny)
+    pi = masked / total
+    valid = avail[rows, actions]
+    pi_taken = np.where(valid, pi[rows, actions], 1.0)
+    advantage = q[rows, actions] - (q * pi).sum(axis=1)
+    agree = np.where(avail, logits, -np.inf).argmax(axis=1) == actions
+    weight = advantage
+    if guided is not None and (imitation or nonnegative):
+        guided_weight = np.maximum(advantage, 0.0) if nonnegative else advantage
+        imitate = guided if imitate is None else imitate
+        if imitate_until_greedy:
+            imitate = imitate & ~agree
+        weight = np.where(guided, guided_weight, advantage) + np.where(
+            imitate, np.float32(imitation), np.float32(0.0)
+        )
+    loss = float(-(weight * np.log(pi_taken)).mean())
+    # dLoss/dlog π(u), then back through π = masked / Σ masked, the ε-mix and the softmax
+    c = np.where(valid, -weight / n_rows, 0.0).astype(np.float32)
+    d_masked = -(c[:, None] / total) * avail
+    masked_taken = np.where(valid, masked[rows, actions], 1.0)
+    d_masked[rows, actions] += c / masked_taken
+    d_soft = (1.0 - epsilon) * d_masked
+    d_logits = soft * (d_soft - (d_soft * soft).sum(axis=1, keepdims=True))
+    parts: GradientRows = {
+        "advantage": advantage,
+        "weight": weight,
+        "pi_taken": np.where(valid, pi_taken, 0.0),
+        "agree": agree,
+    }
+    return loss, d_logits.astype(np.float32, copy=False), parts
 
 
 # --- the rollout's forward pass: one step of the actor, numpy -----------------------------------

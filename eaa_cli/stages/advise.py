@@ -62,7 +62,7 @@ from eaa_cli.advising.teacher import Teacher
 from eaa_cli.defaults import family_defaults, family_key
 from eaa_cli.envs import make, make_vec, spec
 from eaa_cli.errors import ConfigError, is_int
-from eaa_cli.events import Episode, Eval, EventWriter
+from eaa_cli.events import Episode, Eval, EventWriter, WriterLog
 from eaa_cli.learners.coma import ComaConfig, ComaLearner, id_document
 from eaa_cli.learners.policy import source_means
 from eaa_cli.learners.ppo import PPOConfig
@@ -667,11 +667,10 @@ def run_student(
     recent: deque[float] = deque(maxlen=100)
     since_eval: list[float] = []
     by_source: dict[str, float] = {}  # the updates' per-source sums since the last evaluation
+    by_replay: dict[str, float] = {}  # the same for the replayed advice (advice_replay)
 
     with EventWriter(out / EVENTS_FILE, metadata=metadata) as writer:
-
-        def log(event: Any, at: int) -> None:
-            writer.write(event, clock=at)
+        log = WriterLog(writer)
 
         def add_eval(episode: int) -> float:
             # --- clean greedy evaluation: no teacher, no budget; the deployed student follows its
@@ -721,6 +720,13 @@ def run_student(
             if by_source:  # how own, advised and reused steps entered the updates of the window
                 point["learning"] = source_means(by_source)
                 by_source.clear()
+            if by_replay.get("replay/rows"):  # ComaConfig.advice_replay's imitation of the window
+                rows = by_replay["replay/rows"]
+                point.setdefault("learning", {})["replay"] = {
+                    "rows": rows,
+                    "agree": by_replay["replay/agree"] / rows,
+                }
+            by_replay.clear()
             if plan.shift is not None:
                 point["n_reject"] = sum(student.n_reject)
             if student.reuse is not None:
@@ -760,6 +766,8 @@ def run_student(
             stats = learner.update(res.batch) if per_episode_update else res.stats
             for key in [k for k in stats if k.startswith("src/")]:
                 by_source[key] = by_source.get(key, 0.0) + stats.pop(key)
+            for key in [k for k in stats if k.startswith("replay/")]:
+                by_replay[key] = by_replay.get(key, 0.0) + stats.pop(key)
             if teacher is not None:
                 budget_left = teacher.budget
                 if budget_left == 0 and exhausted_at is None and settings.budget > 0:
