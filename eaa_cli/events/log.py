@@ -210,13 +210,9 @@ class EventWriter:
         -------
         int : ``clock * CLOCK_RESOLUTION + k``, k = events already written at this clock.
         """
-        assert self._writer is not None and not self._closed, (
-            f"{self.path}: call open() (or use 'with EventWriter(...)') before write()"
-        )
-        cls = type(event)
-        channel = self._by_type.get(cls) or self._channel_of(cls)
+        channel = self._channel(type(event))
         data = orjson.dumps(channel[0].to_payload(event), option=orjson.OPT_SORT_KEYS)
-        return self._write_data(cls, data, clock)
+        return self._write_data(channel, data, clock)
 
     def write_reuse(
         self,
@@ -245,7 +241,8 @@ class EventWriter:
         if type(step) is not int:
             step = operator.index(step)
         head, mid = parts
-        return self._write_data(Reuse, b"%b%d%b%d}" % (head, episode, mid, step), clock)
+        data = b"%b%d%b%d}" % (head, episode, mid, step)
+        return self._write_data(self._channel(Reuse), data, clock)
 
     def _encode_reuse_parts(self, key: tuple[Any, ...]) -> tuple[bytes, bytes]:
         agent, leaf_id, action, explanation_ids, memory_key = key
@@ -273,15 +270,17 @@ class EventWriter:
         self._reuse_parts[key] = parts
         return parts
 
-    def _write_data(self, cls: type, data: bytes, clock: int) -> int:
-        """Append an event of type ``cls`` whose payload is already encoded (:meth:`write`)."""
-        writer = self._writer
-        assert writer is not None and not self._closed, (
+    def _channel(self, cls: type) -> tuple[EventSpec, int]:
+        """The spec and channel of event type ``cls`` in the open file."""
+        assert self._writer is not None and not self._closed, (
             f"{self.path}: call open() (or use 'with EventWriter(...)') before write()"
         )
-        channel = self._by_type.get(cls)
-        if channel is None:
-            channel = self._channel_of(cls)
+        return self._by_type.get(cls) or self._channel_of(cls)
+
+    def _write_data(self, channel: tuple[EventSpec, int], data: bytes, clock: int) -> int:
+        """Append an already encoded payload on ``channel`` (from :meth:`_channel`) at ``clock``."""
+        writer = self._writer
+        assert writer is not None
         spec, channel_id = channel
         if type(clock) is not int:
             clock = operator.index(clock)

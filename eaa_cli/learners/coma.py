@@ -80,7 +80,6 @@ from eaa_cli.learners.coma_nets import (
     ComaActor,
     ComaCritic,
     FlatParams,
-    Params,
     RMSprop,
     RolloutWeights,
     actor_backward,
@@ -438,13 +437,7 @@ class ComaLearner:
         self._trace_version = -1
         self._replay = AdviceReplay(config.advice_replay)
         self._replay_grad_flat = np.zeros_like(self._actor.grad_flat)
-        self._replay_grads: Params = []  # views of _replay_grad_flat, shaped as the parameters
-        offset = 0
-        for a in self._actor.params:
-            self._replay_grads.append(
-                self._replay_grad_flat[offset : offset + a.size].reshape(a.shape)
-            )
-            offset += a.size
+        self._replay_grads = self._actor.views(self._replay_grad_flat)
 
     # --- exploration schedule -------------------------------------------------------------------
 

@@ -194,11 +194,17 @@ class FlatParams:
         self.flat = buffer.numpy()
         self.params: Params = [p.detach().numpy() for p in tensors]
         self.grad_flat = np.zeros_like(self.flat)
-        self.grads: Params = []
+        self.grads: Params = self.views(self.grad_flat)
+
+    def views(self, flat: NDArray[np.float32]) -> Params:
+        """Views of a buffer laid out as ``flat``, one per parameter and shaped like it (e.g. a
+        second gradient buffer)."""
+        out: Params = []
         offset = 0
         for a in self.params:
-            self.grads.append(self.grad_flat[offset : offset + a.size].reshape(a.shape))
+            out.append(flat[offset : offset + a.size].reshape(a.shape))
             offset += a.size
+        return out
 
 
 def critic_forward(p: Params, x: NDArray[np.float32]) -> tuple[NDArray[np.float32], Activations]:
