@@ -489,3 +489,30 @@ def test_the_teacher_reference_plays_the_episodes_a_teacher_alone_plays(
         res = run_eval_episode(one, alone, seed=s, deployed=False)
         assert (res.episode_return, res.length, one.actions) == (ret, length, recorded.actions)
     assert len({tuple(e.actions) for e in envs}) > 1  # the games differ: the check can fail
+
+
+def test_advice_replay_defaults_to_the_env_familys(tmp_path) -> None:
+    """14-room COMA students replay 1,000 episodes of advice unless told otherwise (the family
+    table); the 4-room ones none (the plain run above). The default run is the explicit one."""
+    from eaa_cli.defaults import defaults_for
+    from eaa_cli.stages.advise import ADVISED_COMA
+
+    st = ArtifactStore(tmp_path)
+    teacher = train_teacher(
+        TrainTeacherConfig(env="usar-14room", episodes=20, eval_every=20, eval_episodes=1), st
+    )
+    small = {"episodes": 6, "eval_every": 3, "eval_episodes": 1, "method": "aa", "budget": 60}
+    small["heuristic"] = "early"  # advice in the first episode, whatever the tiny teacher knows
+
+    def run(**coma):
+        cfg = AdviseConfig(**small, coma=dataclasses.replace(ADVISED_COMA, **coma))
+        return advise(cfg, teacher.id, None, st)
+
+    default = run()
+    assert defaults_for("usar-14room").advice_replay == 1000
+    assert default.config["coma"]["advice_replay"] == 1000
+    assert any("replay" in p.get("learning", {}) for p in _curves(st, default)["points"])
+    assert run(advice_replay=1000).id == default.id
+    off = run(advice_replay=0)
+    assert off.id != default.id and "advice_replay" not in off.config["coma"]
+    assert all("replay" not in p.get("learning", {}) for p in _curves(st, off)["points"])

@@ -358,3 +358,17 @@ def test_every_dependency_has_a_floor_that_ci_installs() -> None:
     assert torch_spec is not None, "the Makefile pins torch in TORCH_SPEC"
     floor = next(s for s in project["dependencies"] if s.startswith("torch"))
     assert floor == f"torch>={torch_spec.group(1).removesuffix('.0')}", (floor, torch_spec[1])
+
+
+def test_no_link_in_the_tree_leaves_the_repository() -> None:
+    """A symlink to an absolute path or outside the checkout dangles in every other clone."""
+    root = PKG.parent
+    top = ("eaa_cli", "pipelines", "artifacts", "tests", "docs", "results", "benchmarks", ".ci")
+    for name in top:
+        for path in (root / name).rglob("*") if (root / name).exists() else ():
+            if path.is_symlink():
+                target = path.readlink()
+                resolved = (path.parent / target).resolve()
+                assert not target.is_absolute() and resolved.is_relative_to(root), (
+                    f"{path.relative_to(root)} links to {target}"
+                )

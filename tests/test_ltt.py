@@ -41,6 +41,7 @@ from eaa_cli.stages.teachers import load_teacher
 from eaa_cli.stages.train_ltt import (
     SESSION_SEED_BASE,
     LttConfig,
+    ltt_store_config,
     run_session,
     session_seed,
     train_ltt,
@@ -566,3 +567,18 @@ def _ltt_rate(store: ArtifactStore) -> float:
 
     default = RATES[("train-ltt", "usar-4room")]
     return _measured_rates(store).get(("train-ltt", "usar-4room", ""), default)
+
+
+def test_session_students_take_the_familys_advice_replay() -> None:
+    """LtT's session students replay advice as ``advise``'s do: 14-room 1,000, 4-room none."""
+    from eaa_cli.envs import make
+
+    assert (
+        ltt_store_config(LttConfig(), "usar-14room", make("usar-14room"))["coma"]["advice_replay"]
+        == 1000
+    )
+    assert (
+        "advice_replay"
+        not in ltt_store_config(LttConfig(), "usar-4room", make("usar-4room"))["coma"]
+    )
+    assert LttConfig().for_family("14room").learner_config("coma").advice_replay == 1000

@@ -373,3 +373,21 @@ def test_eval_games_stepped_together_reflect_as_the_episodes_one_at_a_time(
         assert [(r, n, e.actions) for (r, n), e in zip(together, envs, strict=True)] == alone
         played[reflect] = alone
     assert played[True] != played[False]  # reflection changes some actions
+
+
+def test_advice_replay_defaults_to_the_target_familys() -> None:
+    """A transfer student takes its target family's advice replay (4-room none, 14-room 1,000);
+    an explicit value is kept, and 0 is the id of a run before the field existed."""
+    import dataclasses
+
+    from eaa_cli.stages.transfer import transfer_store_config
+
+    rubble = transfer_store_config(
+        TransferConfig(target_env="usar-4room-rubble3"), "usar-4room", {}
+    )
+    assert "advice_replay" not in rubble["coma"]
+    big = TransferConfig(target_env="usar-14room")
+    assert transfer_store_config(big, "usar-14room", {})["coma"]["advice_replay"] == 1000
+    assert big.coma is not None and big.coma.advice_replay is None  # resolved per target
+    off = dataclasses.replace(big, coma=dataclasses.replace(big.coma, advice_replay=0))
+    assert "advice_replay" not in transfer_store_config(off, "usar-14room", {})["coma"]

@@ -143,7 +143,8 @@ AdviceReplayOpt = Annotated[
         min=0,
         metavar="EPISODES",
         help="COMA students: keep the last N episodes with advice and imitate their advised "
-        "steps again after every update, also once the budget is spent (0 = off)." + _PER_STAGE,
+        "steps again after every update, also once the budget is spent (0 = off; default "
+        f"{family_defaults_help(lambda d: d.advice_replay)}).",
         show_default=False,
     ),
 ]
