@@ -616,3 +616,26 @@ def test_an_evaluation_episode_of_a_coma_student_costs_a_twentieth_of_a_training
     assert aa == pytest.approx(600 + points * 20 * 0.05)  # one curve
     sarsa = work_units("advise", doc("eaa", "hfo", "sarsa"))
     assert sarsa == pytest.approx(600 + points * 20 * 2)  # played one at a time
+
+
+def test_a_nested_config_table_changes_only_the_fields_it_names() -> None:
+    """``coma = {...}`` in a pipeline keeps the stage's other COMA defaults, as ``--set`` does:
+    advise's ADVISED_COMA, a transfer cell's per-method one."""
+    import dataclasses
+
+    from eaa_cli.pipelines.files import make_config
+    from eaa_cli.stages.advise import ADVISED_COMA, TRANSFER_COMA, AdviseConfig
+    from eaa_cli.stages.transfer import CONTINUE_COMA, TransferConfig
+
+    a = make_config(AdviseConfig, {"coma": {"advice_replay": 5, "lr_actor": 1}}, "students.x")
+    assert a.coma == dataclasses.replace(ADVISED_COMA, advice_replay=5, lr_actor=1.0)
+    assert a.coma.guided_imitation == 1.0 and a.coma.guided_advantage == "nonnegative"
+    rubble = {"target_env": "usar-4room-rubble3"}
+    t = make_config(
+        TransferConfig, {**rubble, "method": "continue", "coma": {"td_lambda": 0.5}}, "s"
+    )
+    assert t.coma == dataclasses.replace(CONTINUE_COMA, td_lambda=0.5)
+    e = make_config(TransferConfig, {**rubble, "coma": {"td_lambda": 0.5}}, "s")
+    assert e.coma == dataclasses.replace(TRANSFER_COMA, td_lambda=0.5)
+    with pytest.raises(ConfigError, match="unknown option 'lr' for students.x.coma"):
+        make_config(AdviseConfig, {"coma": {"lr": 1}}, "students.x")

@@ -601,10 +601,15 @@ def _float_field(hint: Any) -> bool:
 
 def make_config(cls: type, values: Mapping[str, Any], where: str) -> Any:
     """``cls(**values)`` with nested config dataclasses built from tables and ints in float fields
-    made floats (so a TOML ``threshold = 2`` hashes like the CLI's ``--threshold 2``)."""
+    made floats (so a TOML ``threshold = 2`` hashes like the CLI's ``--threshold 2``).
+
+    A table for a nested config changes only the fields it names: the others keep the values
+    ``cls`` gives that config without the table (``advise``'s ``coma`` table starts from
+    ``ADVISED_COMA``, a transfer cell's from its method's), as ``--set coma.x=...`` does."""
     hints = typing.get_type_hints(cls)
     names = [f.name for f in dataclasses.fields(cls)]
     kwargs = {}
+    nested: dict[str, tuple[type, Mapping[str, Any]]] = {}
     for key, value in values.items():
         if key not in names:
             close = difflib.get_close_matches(key, names, n=1)
@@ -617,10 +622,21 @@ def make_config(cls: type, values: Mapping[str, Any], where: str) -> Any:
             inner = [a for a in typing.get_args(hint_type) if a is not type(None)]
             hint_type = inner[0] if len(inner) == 1 else hint_type
         if dataclasses.is_dataclass(hint_type) and isinstance(value, dict):
-            value = make_config(hint_type, value, f"{where}.{key}")  # type: ignore[arg-type]
-        elif _float_field(hint_type) and isinstance(value, int) and not isinstance(value, bool):
+            nested[key] = (hint_type, value)  # type: ignore[assignment]
+            continue
+        if _float_field(hint_type) and isinstance(value, int) and not isinstance(value, bool):
             value = float(value)
         kwargs[key] = value
+    if nested:
+        base = _build(cls, kwargs, where)  # the nested configs cls picks (per method, too)
+        for key, (sub, table) in nested.items():
+            default = getattr(base, key)
+            start = dataclasses.asdict(default) if dataclasses.is_dataclass(default) else {}
+            kwargs[key] = make_config(sub, {**start, **table}, f"{where}.{key}")
+    return _build(cls, kwargs, where)
+
+
+def _build(cls: type, kwargs: Mapping[str, Any], where: str) -> Any:
     try:
         return cls(**kwargs)
     except EaaError:
