@@ -44,6 +44,7 @@ from eaa_cli.store import ArtifactStore, Manifest
 
 __all__ = [
     "RATES",
+    "SCALE_RATES",
     "EVAL_EPISODE_COST",
     "work_units",
     "CellTask",
@@ -95,6 +96,15 @@ RATES: dict[tuple[str, str], float] = {
     ("train-ltt", "usar-14room"): 105.0,
 }
 _DEFAULT_RATE = 50.0
+
+SCALE_RATES: dict[tuple[str, str, str], float] = {
+    # 10,000 episodes + 201 × 20 evaluation episodes of Q-change and decay-reuse students in
+    # 1,036-1,322 s (two cells at a time): their episodes average ≈ 135 steps, against ≈ 60 in
+    # the quick cells RATES was measured on, so the paper cells run 4-5 times slower per episode.
+    ("advise", "pacman-classic", "paper"): 12.0,
+}
+"""Rates of the cells of one scale where they differ from :data:`RATES` (the students' episodes
+get longer as they learn), keyed (stage, env, scale); measured on the reference machine."""
 
 EVAL_EPISODE_COST: dict[str, float] = {"coma": 0.05}
 """What one evaluation episode of an advised student costs, in training episodes, per learner
@@ -195,8 +205,8 @@ def estimate(plan_: Plan, store: ArtifactStore, *, jobs: int = 1) -> Estimate:
 
     A cell's time is its work (:func:`work_units`) divided by the rate measured on the finished
     cells in the store with the same stage, env and method (or learner); without any, the rate
-    from :data:`RATES`. The wall time is the sum ÷ ``jobs``, or the longest dependency chain if
-    that is longer.
+    from :data:`SCALE_RATES` for the plan's scale, else from :data:`RATES`. The wall time is the
+    sum ÷ ``jobs``, or the longest dependency chain if that is longer.
     """
     measured = _measured_rates(store)
     by_kind: dict[str, tuple[int, float]] = {}
@@ -210,7 +220,10 @@ def estimate(plan_: Plan, store: ArtifactStore, *, jobs: int = 1) -> Estimate:
             rate, pc.estimate_source = measured[key], "store"
             n_store += 1
         else:
-            rate = RATES.get((pc.cell.stage, key[1]), _DEFAULT_RATE)
+            rate = SCALE_RATES.get(
+                (pc.cell.stage, key[1], plan_.scale),
+                RATES.get((pc.cell.stage, key[1]), _DEFAULT_RATE),
+            )
             pc.estimate_source = "table"
         pc.estimate_s = work_units(pc.cell.stage, pc.doc) / rate
         total += pc.estimate_s

@@ -639,3 +639,28 @@ def test_a_nested_config_table_changes_only_the_fields_it_names() -> None:
     assert e.coma == dataclasses.replace(TRANSFER_COMA, td_lambda=0.5)
     with pytest.raises(ConfigError, match="unknown option 'lr' for students.x.coma"):
         make_config(AdviseConfig, {"coma": {"lr": 1}}, "students.x")
+
+
+def test_a_scale_rate_prices_the_cells_of_its_scale(tmp_path) -> None:
+    """Paper-scale Pac-Man students play longer episodes than the quick ones: their cells are
+    priced by SCALE_RATES, the quick ones by RATES."""
+    from eaa_cli.sweep import RATES, SCALE_RATES, work_units
+
+    fig5 = Path(__file__).resolve().parents[1] / "pipelines" / "fig5.toml"
+    store = ArtifactStore(tmp_path / "empty")
+    for scale in ("paper", "quick"):
+        the_plan = plan([fig5], scale, store)
+        estimate(the_plan, store)
+        cell = next(
+            pc
+            for pc in the_plan.by_status("todo")
+            if pc.cell.stage == "advise"
+            and pc.doc is not None
+            and pc.doc["env"] == "pacman-classic"
+        )
+        assert cell.doc is not None and cell.estimate_source == "table"
+        rate = SCALE_RATES.get(
+            ("advise", "pacman-classic", scale), RATES[("advise", "pacman-classic")]
+        )
+        assert cell.estimate_s == pytest.approx(work_units("advise", cell.doc) / rate)
+    assert SCALE_RATES[("advise", "pacman-classic", "paper")] < RATES[("advise", "pacman-classic")]
