@@ -117,7 +117,7 @@ def test_plan_expands_cells_and_predicts_the_stage_ids(built) -> None:
     predicted = {pc.id for pc in the_plan.by_status("todo")}
     assert predicted == {m.id for m in store.list()}
     run = store.resolve("quick-run-s-aa-early-s1", kind="run")
-    assert run.inputs == [store.resolve("quick-teacher-t").id, store.resolve("quick-tree-t").id]
+    assert run.inputs == [store.resolve("quick-teacher-t").id]  # AA reads no tree
     assert run.config["seed"] == 1 and run.config["budget"] == 40
     missing = the_plan.by_status("missing")[0]
     assert missing.reason == "needs #9 (Learn to Teach)" and missing.id is None
@@ -144,11 +144,11 @@ def test_baseline_cells_read_no_tree_and_are_the_hand_built_runs(tmp_path, cli) 
         if pc.cell.kind == "run"
     }
     # the memory baselines and no advice never read the students' tree, so their cells take
-    # only the teacher; EAA reads it, and AA keeps it (Fig. 4's EAA/AA pairs)
+    # only the teacher; EAA reads it, and AA (its teacher's network advising) does not
     assert inputs["run s reuse-budget s0"] == [teacher]
     assert inputs["run s none s0"] == [teacher]
     assert inputs["run s eaa-early s0"] == [teacher, tree]
-    assert inputs["run s aa-early s1"] == [teacher, tree]
+    assert inputs["run s aa-early s1"] == [teacher]
     # `eaa advise` without --tree is the sweep's cell: it finds the run instead of building one
     args = ["advise", "--teacher", "quick-teacher-t", "--method", "reuse-budget", "--seed", "0"]
     args += ["--episodes", "8", "--budget", "40", "--eval-every", "4", "--eval-episodes", "2"]
@@ -333,7 +333,8 @@ def test_failed_and_dead_slurm_jobs_are_failed_cells(tmp_path, monkeypatch, cli)
     assert "ended without a result; see its log " in failed[1]
     assert Path(failed[1].rsplit(" ", 1)[1]).is_file()
     assert "SKIPPED  run s eaa-early s0: reads tree t, which failed" in result.stderr
-    assert [m.kind for m in ArtifactStore(tmp_path / "store").list()] == ["teacher"]
+    # the AA run reads no tree, so it is built anyway
+    assert sorted(m.kind for m in ArtifactStore(tmp_path / "store").list()) == ["run", "teacher"]
 
 
 def test_cells_that_read_a_failed_cell_are_skipped(tmp_path, monkeypatch) -> None:
@@ -356,12 +357,12 @@ def test_cells_that_read_a_failed_cell_are_skipped(tmp_path, monkeypatch) -> Non
         "teacher t": ("built", None),
         "tree t": ("failed", "disk full"),
         "run s eaa-early s0": ("skipped", "reads tree t, which failed"),
-        "run s aa-early s1": ("skipped", "reads tree t, which failed"),
+        "run s aa-early s1": ("built", None),  # AA reads no tree
     }
     assert not report.ok
     last = ended[-1]
-    assert (last.total, last.done, last.failed, last.skipped, last.running) == (4, 4, 1, 2, ())
-    assert [m.kind for m in store.list()] == ["teacher"]
+    assert (last.total, last.done, last.failed, last.skipped, last.running) == (4, 4, 1, 1, ())
+    assert sorted(m.kind for m in store.list()) == ["run", "teacher"]
 
 
 def test_a_failed_teacher_skips_its_tree_and_every_run_once(tmp_path, monkeypatch) -> None:

@@ -58,19 +58,23 @@ _TREELESS_TRANSFER = ("scratch", "nn-transfer", "nn-pretrain")
 without ``--tree``), whatever tree the panel's students name."""
 
 
-def _treeless_advise(method: str | None) -> bool:
-    """True for the advise methods that read no tree (``Method.takes_tree`` is False): the
-    baselines of Fig. 5 (all but ``none`` refuse ``teacher_mode = "tree"``, and ``none`` has no
-    teacher).
+def _treeless_advise(method: str | None, teacher_mode: str) -> bool:
+    """True for the advise cells that read no tree: the methods that take none
+    (``Method.takes_tree`` is False: the baselines of Fig. 5, ``none``), and AA unless its tree
+    advises (``teacher_mode = "tree"``): with the teacher's network advising, AA never reads it.
 
     Their cells take only the teacher, as ``eaa advise --method M`` without ``--tree``, so a run
-    built by hand is the sweep's cell. AA reads no tree either but keeps the students' tree: Fig. 4
-    pairs each AA run with its EAA twin on the same teacher and tree, and its runs were built that
-    way. An unknown method keeps its tree (the cell is reported unavailable).
+    built by hand is the sweep's cell, and a new tree does not rebuild runs that never read it.
+    An unknown method keeps its tree (the cell is reported unavailable).
     """
     from eaa_cli.advising.student import METHODS
 
-    return method is not None and method in METHODS and not METHODS.get(method).takes_tree
+    if method is None or method not in METHODS:
+        return False
+    m = METHODS.get(method)
+    if not m.takes_tree:
+        return True
+    return not m.uses_tree and teacher_mode != "tree"
 
 
 # --- cells ----------------------------------------------------------------------------------------
@@ -300,7 +304,8 @@ class _Expander:
         if teacher is not None:
             deps.append(self.teacher(pipe, teacher, figure))
         treeless = (stage == "transfer" and run_method in _TREELESS_TRANSFER) or (
-            stage == "advise" and _treeless_advise(run_method)
+            stage == "advise"
+            and _treeless_advise(run_method, str(own.get("teacher_mode", base.get("teacher_mode"))))
         )
         if tree is not None and not treeless:
             deps.append(self.tree(pipe, tree, figure))
