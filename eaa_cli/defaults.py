@@ -6,21 +6,18 @@ env's family, and the CLI help quotes the same rows. The key of a row is the USA
 (``"4room"``, ``"14room"``), else the env family (``"pacman"``, ``"hfo"``): :func:`family_key`.
 A key without a row (an env family added later) takes the 4-room row, under its own key.
 
-============  ==========  ==================  =====  ========  ==================  ==========  =====
-family        budget      thresholds imp/mis  alt k  episodes  reuse p/N/δ         LtT J/E/H   rep.
-============  ==========  ==================  =====  ========  ==================  ==========  =====
-4room         10,000      1.5 / 3             4      5,000     0.2 / 100 / 0.98    6/10/200    0
-14room        30,000      2 / 2               4      16,000    0.2 / 100 / 0.98    3/40/250    1000
-pacman        10          0.4 / 0.3           5      10,000    0.9 / 20 / 0.97     6/10/200    0
-hfo           300/agent   0.7 / 0.3           5      2,000     0.2 / 100 / 0.98    6/10/200    0
-============  ==========  ==================  =====  ========  ==================  ==========  =====
+============  ==========  ==================  =====  ========  ==================  ==========
+family        budget      thresholds imp/mis  alt k  episodes  reuse p/N/δ         LtT J/E/H
+============  ==========  ==================  =====  ========  ==================  ==========
+4room         10,000      1.5 / 3             4      5,000     0.2 / 100 / 0.98    6/10/200
+14room        30,000      2 / 2               4      16,000    0.2 / 100 / 0.98    3/40/250
+pacman        10          0.4 / 0.3           5      10,000    0.9 / 20 / 0.97     6/10/200
+hfo           300/agent   0.7 / 0.3           5      2,000     0.2 / 100 / 0.98    6/10/200
+============  ==========  ==================  =====  ========  ==================  ==========
 
 Sources: USAR spec/usar_original.md §3.4 (``experiment_parameter.py``) and §3.2 (LtT); Pac-Man
 spec/pacman_hfo_original.md §1.8 (its ``advise.py`` and the paper's b = 10) and §1.9 (reuse,
-``fixedAdvise.py``); HFO §2.8 (300 per agent). "rep." is a COMA student's advice replay in
-episodes (``ComaConfig.advice_replay``; not in the original): measured in
-docs/learning-from-advice.md, it lets 14-room AA recover after its budget; only COMA students
-(USAR) have one. Pac-Man and HFO have no LtT numbers of their own,
+``fixedAdvise.py``); HFO §2.8 (300 per agent). Pac-Man and HFO have no LtT numbers of their own,
 and HFO no reuse numbers: they take the 4-room ones. Artefact ids hash the resolved numbers, so a
 value changed here changes ids and curves.
 
@@ -90,9 +87,6 @@ class FamilyDefaults:
     """LtT: training episodes E between a session's checkpoints"""
     ltt_checkpoints: int
     """LtT: checkpoints H per session"""
-    advice_replay: int = 0
-    """a COMA student's advice replay: episodes of fresh advice it keeps imitating after the
-    budget is spent (``ComaConfig.advice_replay``; 0 = none)"""
 
     def threshold(self, heuristic: str) -> float | None:
         """The threshold of ``heuristic``; None for the heuristics without one."""
@@ -129,7 +123,6 @@ USAR_14ROOM = FamilyDefaults(
     ltt_iterations=3,
     ltt_session_episodes=40,
     ltt_checkpoints=250,
-    advice_replay=1000,
 )
 PACMAN = FamilyDefaults(
     key="pacman",

@@ -95,10 +95,14 @@ def test_curves_report_how_own_advised_and_reused_steps_entered_the_updates(
     assert (rows["advice"] > 0) == (method != "none")
     assert (rows["reuse"] > 0) == (method == "eaa")
     for w in windows:
-        assert sum(v["share"] for v in w.values()) == pytest.approx(1.0)
-        for stats in w.values():
+        sources = [w[src] for src in ("own", "advice", "reuse") if src in w]
+        assert sum(v["share"] for v in sources) == pytest.approx(1.0)
+        for stats in sources:
             assert 0.0 <= stats["negative"] <= 1.0 and 0.0 <= stats["agree"] <= 1.0
             assert 0.0 < stats["pi_taken"] <= 1.0
+        if "replay" in w:  # the default advice replay: its rows are advised rows seen again
+            assert method != "none" and w["replay"]["rows"] > 0
+            assert 0.0 <= w["replay"]["agree"] <= 1.0
     if method != "none":  # the default: a guided row's weight is max(A, 0) + 1
         for w in windows:
             for src in ("advice", "reuse"):
@@ -146,10 +150,16 @@ def test_advice_replay_keeps_imitating_the_advised_steps_after_the_budget_is_spe
         assert w["replay"]["rows"] > 0 and 0.0 <= w["replay"]["agree"] <= 1.0
     # over the run the replayed rows are the stored advised ones, many times over
     assert sum(w["replay"]["rows"] for w in windows) > m.metrics["n_advice"]
-    plain = _run(store, heuristic="early", budget=40, method="aa")
+    off = dataclasses.replace(ADVISED_COMA, advice_replay=0)
+    plain = _run(store, heuristic="early", budget=40, method="aa", coma=off)
     assert plain.id != m.id
-    assert "advice_replay" not in plain.config["coma"]
+    assert "advice_replay" not in plain.config["coma"]  # 0: the id of a run before replay
     assert all("replay" not in p.get("learning", {}) for p in _curves(store, plain)["points"])
+    # the default replays the last 1,000 advised episodes: the same run as asking for them
+    default = _run(store, heuristic="early", budget=40, method="aa")
+    assert ADVISED_COMA.advice_replay == 1000 and default.config["coma"]["advice_replay"] == 1000
+    thousand = dataclasses.replace(ADVISED_COMA, advice_replay=1000)
+    assert _run(store, heuristic="early", budget=40, method="aa", coma=thousand).id == default.id
 
 
 def test_budget_reaches_exactly_zero_and_the_exhaustion_episode_is_recorded(
@@ -489,30 +499,3 @@ def test_the_teacher_reference_plays_the_episodes_a_teacher_alone_plays(
         res = run_eval_episode(one, alone, seed=s, deployed=False)
         assert (res.episode_return, res.length, one.actions) == (ret, length, recorded.actions)
     assert len({tuple(e.actions) for e in envs}) > 1  # the games differ: the check can fail
-
-
-def test_advice_replay_defaults_to_the_env_familys(tmp_path) -> None:
-    """14-room COMA students replay 1,000 episodes of advice unless told otherwise (the family
-    table); the 4-room ones none (the plain run above). The default run is the explicit one."""
-    from eaa_cli.defaults import defaults_for
-    from eaa_cli.stages.advise import ADVISED_COMA
-
-    st = ArtifactStore(tmp_path)
-    teacher = train_teacher(
-        TrainTeacherConfig(env="usar-14room", episodes=20, eval_every=20, eval_episodes=1), st
-    )
-    small = {"episodes": 6, "eval_every": 3, "eval_episodes": 1, "method": "aa", "budget": 60}
-    small["heuristic"] = "early"  # advice in the first episode, whatever the tiny teacher knows
-
-    def run(**coma):
-        cfg = AdviseConfig(**small, coma=dataclasses.replace(ADVISED_COMA, **coma))
-        return advise(cfg, teacher.id, None, st)
-
-    default = run()
-    assert defaults_for("usar-14room").advice_replay == 1000
-    assert default.config["coma"]["advice_replay"] == 1000
-    assert any("replay" in p.get("learning", {}) for p in _curves(st, default)["points"])
-    assert run(advice_replay=1000).id == default.id
-    off = run(advice_replay=0)
-    assert off.id != default.id and "advice_replay" not in off.config["coma"]
-    assert all("replay" not in p.get("learning", {}) for p in _curves(st, off)["points"])

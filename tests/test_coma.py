@@ -1013,7 +1013,7 @@ def test_advice_replay_resumes_bit_exactly_and_validates():
         resumed.update(b)
     assert np.array_equal(learner._actor.flat, resumed._actor.flat)
     assert "advice_replay" not in fake_learner().state_dict()  # the teachers' state is unchanged
-    with pytest.raises(ConfigError, match="'advice_replay' must be None or an int >= 0"):
+    with pytest.raises(ConfigError, match="'advice_replay' must be an int >= 0"):
         ComaConfig(advice_replay=-1)
     with pytest.raises(ConfigError, match="'advice_replay_weight' must be a float >= 0"):
         ComaConfig(advice_replay_weight=-0.5)

@@ -95,8 +95,6 @@ QUOTED = {
     ("advise", "--budget"): lambda d: (d.budget,),
     ("advise", "--episodes"): lambda d: (d.episodes,),
     ("advise", "--threshold"): lambda d: (d.importance_threshold, d.mistake_threshold),
-    ("advise", "--advice-replay"): lambda d: (d.advice_replay,),
-    ("transfer", "--advice-replay"): lambda d: (d.advice_replay,),
     ("train-ltt", "--iterations"): lambda d: (d.ltt_iterations,),
     ("train-ltt", "--session-episodes"): lambda d: (d.ltt_session_episodes,),
     ("train-ltt", "--checkpoints"): lambda d: (d.ltt_checkpoints,),
@@ -166,5 +164,4 @@ def test_docs_table_is_the_table() -> None:
             f"{r.ask_probability:g} / {r.reuse_budget} / {r.decay_rate:g}"
             + ("" if r.reuse_after_budget is None else " (no reuse after budget)"),
             f"{d.ltt_iterations} / {d.ltt_session_episodes} / {d.ltt_checkpoints}",
-            f"{d.advice_replay}",
         ], row

@@ -428,6 +428,7 @@ def test_the_advised_coma_default_differs_from_the_original_only_by_its_guided_f
     original = AdviseConfig(coma=ComaConfig()).to_dict("4room", "coma")
     assert default["coma"].pop("guided_imitation") == 1.0
     assert default["coma"].pop("guided_advantage") == "nonnegative"
+    assert default["coma"].pop("advice_replay") == 1000
     assert default == original
 
 
@@ -569,16 +570,9 @@ def _ltt_rate(store: ArtifactStore) -> float:
     return _measured_rates(store).get(("train-ltt", "usar-4room", ""), default)
 
 
-def test_session_students_take_the_familys_advice_replay() -> None:
-    """LtT's session students replay advice as ``advise``'s do: 14-room 1,000, 4-room none."""
-    from eaa_cli.envs import make
+def test_session_students_replay_advice_as_advise_students_do() -> None:
+    from eaa_cli.stages.advise import ADVISED_COMA
 
-    assert (
-        ltt_store_config(LttConfig(), "usar-14room", make("usar-14room"))["coma"]["advice_replay"]
-        == 1000
-    )
-    assert (
-        "advice_replay"
-        not in ltt_store_config(LttConfig(), "usar-4room", make("usar-4room"))["coma"]
-    )
-    assert LttConfig().for_family("14room").learner_config("coma").advice_replay == 1000
+    assert LttConfig().coma == ADVISED_COMA and ADVISED_COMA.advice_replay == 1000
+    doc = ltt_store_config(LttConfig(), "usar-4room", None)
+    assert doc["coma"]["advice_replay"] == 1000

@@ -375,19 +375,12 @@ def test_eval_games_stepped_together_reflect_as_the_episodes_one_at_a_time(
     assert played[True] != played[False]  # reflection changes some actions
 
 
-def test_advice_replay_defaults_to_the_target_familys() -> None:
-    """A transfer student takes its target family's advice replay (4-room none, 14-room 1,000);
-    an explicit value is kept, and 0 is the id of a run before the field existed."""
-    import dataclasses
-
+def test_transfer_students_replay_no_advice_by_default() -> None:
+    """The source teacher's advice can be wrong in the target: transfer students do not replay
+    it unless asked (``--advice-replay``); 0 keeps the ids of runs before replay existed."""
     from eaa_cli.stages.transfer import transfer_store_config
 
-    rubble = transfer_store_config(
-        TransferConfig(target_env="usar-4room-rubble3"), "usar-4room", {}
-    )
-    assert "advice_replay" not in rubble["coma"]
-    big = TransferConfig(target_env="usar-14room")
-    assert transfer_store_config(big, "usar-14room", {})["coma"]["advice_replay"] == 1000
-    assert big.coma is not None and big.coma.advice_replay is None  # resolved per target
-    off = dataclasses.replace(big, coma=dataclasses.replace(big.coma, advice_replay=0))
-    assert "advice_replay" not in transfer_store_config(off, "usar-14room", {})["coma"]
+    for method in ("eaa", "aa", "continue", "scratch"):
+        config = TransferConfig(target_env="usar-4room-rubble3", method=method)
+        assert config.coma is not None and config.coma.advice_replay == 0
+        assert "advice_replay" not in transfer_store_config(config, "usar-4room", {})["coma"]

@@ -101,7 +101,7 @@ class ImitationUntil(str, Enum):
     greedy = "greedy"
 
 
-_PER_STAGE = " [default: the stage's student (advise: ADVISED_COMA; transfer: per method)]"
+_PER_STAGE = " (Default: the stage's student, advise ADVISED_COMA, transfer per method.)"
 LegacyEvalOpt = Annotated[
     bool,
     typer.Option(
@@ -143,8 +143,8 @@ AdviceReplayOpt = Annotated[
         min=0,
         metavar="EPISODES",
         help="COMA students: keep the last N episodes with advice and imitate their advised "
-        "steps again after every update, also once the budget is spent (0 = off; default "
-        f"{family_defaults_help(lambda d: d.advice_replay)}).",
+        "steps again after every update, also once the budget is spent (0 = off; default: "
+        "advise 1000, transfer 0).",
         show_default=False,
     ),
 ]

@@ -182,15 +182,13 @@ class ComaConfig:
     """the policy-gradient weight of guided steps: the counterfactual advantage as for any step
     (the original), or ``max(A, 0)``, so that a critic that over-rates the overridden action
     never pushes the guided action down"""
-    advice_replay: int | None = None
+    advice_replay: int = 0
     """capacity, in episodes, of a buffer of the training episodes that held fresh teacher advice;
     after each update's own gradients the actor also takes an imitation gradient
     ``−advice_replay_weight·mean log π(u)`` on the advised steps of one stored episode (round
     robin, oldest first; the buffer drops its oldest episode when full), so the demonstrations
     keep training the network after the budget is spent (after DQfD's permanent demonstration
-    data, Hester et al., AAAI 2018). 0 = no buffer (the original); None = the stage's default,
-    the env family's (:mod:`eaa_cli.defaults`: 14-room 1,000, otherwise 0), and 0 for a learner
-    built directly"""
+    data, Hester et al., AAAI 2018). 0 = no buffer (the original)"""
     advice_replay_weight: float = 1.0
     """weight of the imitation term on replayed advised steps (``advice_replay``)"""
 
@@ -230,11 +228,9 @@ class ComaConfig:
                 f"'guided_advantage' must be one of counterfactual, nonnegative; got "
                 f"{self.guided_advantage!r}."
             )
-        if self.advice_replay is not None and (
-            not is_int(self.advice_replay) or self.advice_replay < 0
-        ):
+        if not is_int(self.advice_replay) or self.advice_replay < 0:
             raise ConfigError(
-                f"'advice_replay' must be None or an int >= 0 (episodes; 0 = off); got "
+                f"'advice_replay' must be an int >= 0 (episodes; 0 = off); got "
                 f"{self.advice_replay!r}."
             )
         if not is_real(self.advice_replay_weight) or not self.advice_replay_weight >= 0:
@@ -261,8 +257,6 @@ def id_document(doc: dict[str, Any]) -> dict[str, Any]:
     original update (teachers) are those of the code before the fields existed."""
     coma = doc.get("coma")
     if isinstance(coma, dict):
-        if "advice_replay" in coma and coma["advice_replay"] is None:
-            coma["advice_replay"] = 0  # unresolved: no stage chose a buffer (teachers)
         for name, value in GUIDED_DEFAULTS.items():
             if name in coma and coma[name] == value:
                 coma.pop(name)
@@ -441,7 +435,7 @@ class ComaLearner:
         self._trace: list[Activations] = []
         self._trace_actions: list[NDArray[np.int64]] = []
         self._trace_version = -1
-        self._replay = AdviceReplay(config.advice_replay or 0)
+        self._replay = AdviceReplay(config.advice_replay)
         self._replay_grad_flat = np.zeros_like(self._actor.grad_flat)
         self._replay_grads = self._actor.views(self._replay_grad_flat)
 
@@ -709,7 +703,7 @@ class ComaLearner:
         """
         cfg = self.config
         stats = self._compute_gradients(batch)
-        if cfg.advice_replay:
+        if cfg.advice_replay > 0:
             stats.update(self._replay_advice(batch))
         # The actor's gradient only depends on the pre-update critic, so both steps can follow.
         critic_norm = clip_grad_norm_(self._critic.grad_flat, cfg.grad_norm_clip)
@@ -761,7 +755,11 @@ class ComaLearner:
             "train_step": self.train_step,
             "n_train_episodes": self.n_train_episodes,
             "epsilon": self._epsilon,
-            **({"advice_replay": self._replay.state_dict()} if self.config.advice_replay else {}),
+            **(
+                {"advice_replay": self._replay.state_dict()}
+                if self.config.advice_replay > 0
+                else {}
+            ),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -781,7 +779,7 @@ class ComaLearner:
         self.train_step = int(state["train_step"])
         self.n_train_episodes = int(state["n_train_episodes"])
         self._epsilon = float(state["epsilon"])
-        self._replay = AdviceReplay(self.config.advice_replay or 0)
+        self._replay = AdviceReplay(self.config.advice_replay)
         if "advice_replay" in state:
             self._replay.load_state_dict(state["advice_replay"])
         self._version += 1

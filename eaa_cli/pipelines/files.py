@@ -631,7 +631,8 @@ def make_config(cls: type, values: Mapping[str, Any], where: str) -> Any:
         base = _build(cls, kwargs, where)  # the nested configs cls picks (per method, too)
         for key, (sub, table) in nested.items():
             default = getattr(base, key)
-            start = dataclasses.asdict(default) if dataclasses.is_dataclass(default) else {}
+            is_config = dataclasses.is_dataclass(default) and not isinstance(default, type)
+            start = dataclasses.asdict(default) if is_config else {}
             kwargs[key] = make_config(sub, {**start, **table}, f"{where}.{key}")
     return _build(cls, kwargs, where)
 

@@ -35,7 +35,7 @@ import logging
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -96,7 +96,6 @@ __all__ = [
     "ADVISED_LEARNERS",
     "ADVISED_COMA",
     "TRANSFER_COMA",
-    "family_coma",
     "CURVES_FILE",
     "MODEL_FILE",
     "EVENTS_FILE",
@@ -139,11 +138,11 @@ ADVISED_PPO = PPOConfig(n_envs=1, rollout_fragment_length=5000, train_on="execut
 steps), trained on its executed actions with the behaviour policy's log-probs
 (``learners.ppo`` notes, 4)."""
 
-ADVISED_COMA = ComaConfig(guided_imitation=1.0, guided_advantage="nonnegative")
-"""An advised COMA student (USAR): the original's hyperparameters, and on its guided steps (advised
+ADVISED_COMA = ComaConfig(guided_imitation=1.0, guided_advantage="nonnegative", advice_replay=1000)
+"""An advised COMA student (USAR): the original's hyperparameters, on its guided steps (advised
 or reused actions) a non-negative advantage plus an imitation term of weight 1
-(``learners.coma``'s ``guided_*`` fields), and the env family's advice replay (``advice_replay``
-None: 14-room 1,000 episodes, otherwise none; :func:`family_coma`).
+(``learners.coma``'s ``guided_*`` fields), and advice replay of the last 1,000 advised episodes
+(``advice_replay``: the advice keeps training the network after the budget is spent).
 With the original update the critic over-rates the overridden action, the advised action's
 counterfactual advantage is mostly negative and the student's own network learns *against* the
 advice (docs/learning-from-advice.md); ``ComaConfig()`` restores it."""
@@ -153,16 +152,8 @@ TRANSFER_COMA = ComaConfig(guided_imitation=1.0, guided_imitation_until="greedy"
 signed counterfactual advantage, and the imitation term stops where the network's greedy action
 already is the guided one. The source teacher's paths can be wrong in the target: there the
 critic's negative advantage is evidence, not bias, and a student that keeps imitating them learns
-the target's own skills (digging) more slowly (docs/learning-from-advice.md)."""
-
-
-def family_coma(coma: ComaConfig, family: str) -> ComaConfig:
-    """``coma`` with the fields it leaves to the env family resolved: ``advice_replay`` None is
-    the family's (:mod:`eaa_cli.defaults`; 14-room 1,000, otherwise 0)."""
-    if coma.advice_replay is not None:
-        return coma
-    return replace(coma, advice_replay=family_defaults(family).advice_replay)
-
+the target's own skills (digging) more slowly (docs/learning-from-advice.md). For the same reason
+it replays no advice (``advice_replay`` 0)."""
 
 _CURVE_POINTS = 200  # eval_every default = episodes // 200, so a curve has >= 200 points
 
@@ -276,7 +267,7 @@ class AdviseConfig:
     def to_dict(self, family: str, learner: str) -> dict[str, Any]:
         """The config as stored in a run's manifest: per-family defaults resolved, and only the
         student's own learner's hyperparameters (``learner`` = ``"coma"`` or ``"ppo"``)."""
-        doc = drop_other_learners(asdict(self.for_family(family)), learner)
+        doc = drop_other_learners(asdict(self), learner)
         doc["alternative_every"] = self.heuristic_config(family).alternative_every
         method = METHODS.get(self.method)
         if method.reuse_rule is None:
@@ -286,11 +277,6 @@ class AdviseConfig:
         if method.reuse_rule is not None or method.random_actions or method.learned_teacher:
             doc["heuristic"] = None  # these ask (or act) by their own rule, not a heuristic
         return doc
-
-    def for_family(self, family: str) -> AdviseConfig:
-        """This config with its student's per-family fields resolved (:func:`family_coma`)."""
-        coma = family_coma(self.coma, family)
-        return self if coma is self.coma else replace(self, coma=coma)
 
     def heuristic_config(self, family: str = "4room") -> HeuristicConfig:
         """The heuristic's parameters for an env family."""
@@ -479,7 +465,6 @@ def advise(
         )
     env = loaded.make_env()
     family = family_key(loaded.env_id, env)
-    config = config.for_family(family)
     settings = config.settings(family)
     student_learner = default_learner(loaded.env_id)
     inputs = [loaded.manifest.id] + ([loaded_tree.manifest.id] if loaded_tree else [])

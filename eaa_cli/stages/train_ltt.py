@@ -47,7 +47,7 @@ import json
 import logging
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -90,7 +90,6 @@ from eaa_cli.stages.advise import (
     ADVISED_LEARNERS,
     ADVISED_PPO,
     drop_other_learners,
-    family_coma,
     student_learner_config,
 )
 from eaa_cli.stages.executors import ExecutorName, SlurmConfig, check_slurm, open_executor
@@ -205,12 +204,6 @@ class LttConfig:
             budget=defaults.budget if self.budget is None else int(self.budget),
         )
 
-    def for_family(self, family: str) -> LttConfig:
-        """This config with its session student's per-family fields resolved
-        (``advise.family_coma``)."""
-        coma = family_coma(self.coma, family)
-        return self if coma is self.coma else replace(self, coma=coma)
-
     def learner_config(self, learner: str) -> ComaConfig | PPOConfig | SarsaConfig:
         """The session student's hyperparameters for learner ``coma``, ``ppo`` or ``sarsa``."""
         return student_learner_config(self, learner)
@@ -277,7 +270,7 @@ def ltt_store_config(config: LttConfig, env_id: str, env: Any) -> dict[str, Any]
     (the stage stores and hashes exactly this; the sweep predicts ids with it)."""
     family = family_key(env_id, env)
     return {
-        **config.for_family(family).to_dict(default_learner(env_id)),
+        **config.to_dict(default_learner(env_id)),
         "env": env_id,
         "settings": asdict(config.settings(family)),
     }
@@ -482,7 +475,6 @@ def train_ltt(
         )
     env = loaded.make_env()
     doc = ltt_store_config(config, loaded.env_id, env)
-    config = config.for_family(doc["settings"]["family"])
     settings = config.settings(doc["settings"]["family"])
     with store.build(
         kind="ltt",

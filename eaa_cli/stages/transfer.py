@@ -37,7 +37,7 @@ import json
 import logging
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
 import torch
@@ -58,7 +58,6 @@ from eaa_cli.stages.advise import (
     AdviseProgress,
     RunPlan,
     check_inputs,
-    family_coma,
     run_student,
 )
 from eaa_cli.stages.distill import load_tree
@@ -203,13 +202,6 @@ class TransferConfig:
             )
         self.advise_config()  # validates the shared fields
 
-    def for_family(self, family: str) -> TransferConfig:
-        """This config with its student's per-family fields resolved for the target env's
-        family (``advise.family_coma``)."""
-        assert self.coma is not None  # set in __post_init__
-        coma = family_coma(self.coma, family)
-        return self if coma is self.coma else replace(self, coma=coma)
-
     def advise_config(self) -> AdviseConfig:
         """The advised-run settings this transfer run shares with ``advise``."""
         assert self.reuse_decay is not None and self.coma is not None  # set in __post_init__
@@ -266,9 +258,7 @@ def transfer_store_config(
     if target is None:
         target = make(config.target_env, **config.target_overrides)
     shift = FeatureShift.between(source, target, source=source_env, target=config.target_env)
-    family = family_key(config.target_env, target)
-    config = config.for_family(family)
-    settings = config.advise_config().settings(family)
+    settings = config.advise_config().settings(family_key(config.target_env, target))
     doc = id_document(asdict(config))
     if not config.legacy_eval:
         doc.pop("legacy_eval")  # the default, absent from the ids of runs before it existed
@@ -357,9 +347,6 @@ def transfer(
         raise ConfigError("teacher_mode 'tree' needs a tree; pass --tree")
     source_env = loaded.make_env()
     target_env = make(config.target_env, **config.target_overrides)
-    family = family_key(config.target_env, target_env)
-    config = config.for_family(family)
-    advise_config = config.advise_config()
     check_compatible(source_env, target_env, source=loaded.env_id, target=config.target_env)
     if spec(config.target_env).family != spec(loaded.env_id).family:
         raise ConfigError(
@@ -388,6 +375,7 @@ def transfer(
         train=config.method != "nn-transfer",
         **plan_kw,
     )
+    family = family_key(config.target_env, target_env)
     settings = advise_config.settings(family)
     inputs = (
         [source_run.id]
