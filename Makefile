@@ -93,7 +93,7 @@ demo: $(NATIVE)
 	$(BIN)/eaa trees show demo-tree --agent medic
 	$(BIN)/eaa advise --teacher demo-teacher --tree demo-tree --heuristic mistake --method eaa \
 		--episodes $(DEMO_ADVISE_EPISODES) --budget 2000 --seed 0 --name demo-advise
-	$(BIN)/eaa advise --teacher demo-teacher --tree demo-tree --heuristic mistake --method aa \
+	$(BIN)/eaa advise --teacher demo-teacher --heuristic mistake --method aa \
 		--episodes $(DEMO_ADVISE_EPISODES) --budget 2000 --seed 0 --name demo-advise-aa
 	$(BIN)/eaa logs summary demo-advise
 	$(BIN)/eaa plot curves demo-advise demo-advise-aa --out demo-curves.png \
