@@ -8,12 +8,13 @@ not just layout.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import numpy as np
 import pytest
 
-from eaa_cli.stages.advise import AdviseConfig, advise
+from eaa_cli.stages.advise import ADVISED_COMA, AdviseConfig, advise
 from eaa_cli.stages.distill import DistillConfig, distill
 from eaa_cli.stages.train_teacher import TrainTeacherConfig, train_teacher
 from eaa_cli.stages.transfer import TransferConfig, transfer
@@ -30,6 +31,8 @@ TRANSFER_ID = "f41335cfbbcc"
 TRANSFER_RETURNS = [10.0 if i == 25 else 0.0 for i in range(30)]
 TRANSFER_REUSE = [28, 30, 30, 30, 29] + [30] * 25
 TRANSFER_REUSE_ADVANTAGE = [0.02389723860389934, 0.03498816588169171]
+# the advise default's student of the recording (advice replay became the default later)
+NO_REPLAY = dataclasses.replace(ADVISED_COMA, advice_replay=0)
 # the advantages are float32 values averaged over a window: tolerance from their dtype
 REL = 100 * float(np.finfo(np.float32).eps)
 
@@ -71,6 +74,7 @@ def test_a_tiny_pipeline_gives_the_curves_recorded_before_the_move(tmp_path) -> 
             method="aa",
             budget=300,
             seed=1,
+            coma=NO_REPLAY,  # the advise default when these numbers were recorded
         ),
         teacher.id,
         tree.id,
