@@ -305,7 +305,9 @@ class _Expander:
             deps.append(self.teacher(pipe, teacher, figure))
         treeless = (stage == "transfer" and run_method in _TREELESS_TRANSFER) or (
             stage == "advise"
-            and _treeless_advise(run_method, str(own.get("teacher_mode", base.get("teacher_mode"))))
+            and _treeless_advise(
+                run_method, str(own.get("teacher_mode", base.get("teacher_mode", "network")))
+            )
         )
         if tree is not None and not treeless:
             deps.append(self.tree(pipe, tree, figure))
