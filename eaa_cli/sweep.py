@@ -86,7 +86,7 @@ RATES: dict[tuple[str, str], float] = {
     ("advise", "usar-4room-rubble3"): 240.0,
     ("advise", "usar-14room"): 64.0,  # 16,000 episodes in ≈ 250 s (paper scale)
     ("advise", "pacman-classic"): 53.0,
-    ("advise", "hfo-2v2"): 190.0,  # evaluation played one episode at a time
+    ("advise", "hfo-2v2"): 100.0,  # EAA: 2,000 episodes + 201 × 40 evaluation episodes in 50 s
     ("transfer", "usar-4room-rubble3"): 250.0,
     ("transfer", "usar-4room"): 250.0,
     ("transfer", "usar-4room-norubble"): 580.0,
@@ -106,10 +106,12 @@ SCALE_RATES: dict[tuple[str, str, str], float] = {
 """Rates of the cells of one scale where they differ from :data:`RATES` (the students' episodes
 get longer as they learn), keyed (stage, env, scale); measured on the reference machine."""
 
-EVAL_EPISODE_COST: dict[str, float] = {"coma": 0.05}
+EVAL_EPISODE_COST: dict[str, float] = {"coma": 0.05, "sarsa": 0.37}
 """What one evaluation episode of an advised student costs, in training episodes, per learner
-(absent: 1). COMA's evaluation games are stepped together (``advising.evaluation``): measured
-0.048 on ``usar-4room`` (600 EAA-mistake episodes evaluated every 600 against every 3)."""
+(absent: 1). COMA's and SARSA's evaluation games are stepped together (``advising.evaluation``):
+measured 0.048 on ``usar-4room`` (600 EAA-mistake episodes evaluated every 600 against every 3)
+and 0.37 on ``hfo-2v2`` (2,000 EAA-early episodes evaluated every 2,000 against every 10: the
+simulator's own cycles, which are not batched, are most of an HFO evaluation episode)."""
 
 
 def _eval_cost(doc: Mapping[str, Any]) -> float:

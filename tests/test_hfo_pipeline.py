@@ -75,3 +75,36 @@ def test_hfo_defaults_come_from_the_spec() -> None:
     settings = cfg.settings("hfo")
     assert (settings.budget, settings.threshold, settings.episodes) == (300, 0.7, 2000)
     assert AdviseConfig(heuristic="mistake").settings("hfo").threshold == 0.3
+
+
+def test_eval_games_stepped_together_are_the_hfo_episodes_played_one_at_a_time(
+    store: ArtifactStore,
+) -> None:
+    """The SARSA students' evaluation games (both curves in one batch) give every seed the
+    return and length of its own episode."""
+    from eaa_cli.advising.evaluation import (
+        can_play_team_games,
+        run_eval_episode,
+        run_eval_team_games,
+    )
+    from eaa_cli.envs import make
+
+    m = advise(
+        AdviseConfig(method="eaa", heuristic="mistake", **SMALL), "hfo-teacher", "hfo-tree", store
+    )
+    run = load_run(store, m.id)
+    assert can_play_team_games(run.student) and sum(run.student.model_sizes) > 0
+    seeds = [11, 12, 13, 14, 15]
+    flags = [False] * len(seeds) + [True] * len(seeds)
+    envs = [make(run.env_id, **run.env_overrides) for _ in flags]
+    together = run_eval_team_games(envs, run.student, seeds * 2, deployed=flags)
+    one = make(run.env_id, **run.env_overrides)
+    alone = [
+        (res.episode_return, res.length)
+        for res in (
+            run_eval_episode(one, run.student, seed=s, deployed=d)
+            for d, s in zip(flags, seeds * 2, strict=True)
+        )
+    ]
+    assert together == alone
+    assert max(n for _, n in alone) > 1

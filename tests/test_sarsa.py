@@ -281,6 +281,29 @@ def test_a_copied_learner_learns_on_its_own() -> None:
     assert learner.step_logits(obs_with(list(s)))[0, 1] == 0.0
 
 
+@pytest.mark.parametrize("memory_size", [None, 2**12])
+def test_games_stepped_together_give_each_game_its_own_q_values(memory_size) -> None:
+    """The batched Q-values of the evaluation games are, bit for bit, those of step_logits in
+    an episode of each game's own, on a trained table (collision-free and hashed)."""
+    env = make("hfo-2v2")
+    learner = SarsaLearner(24, 5, SarsaConfig(memory_size=memory_size), seed=0)
+    _train(learner, env, range(4))
+    assert learner.n_updates > 0
+    rng = np.random.default_rng(1)
+    obs = rng.uniform(-1.0, 1.0, (3, 7, 2, 24)).astype(np.float32)
+    games = learner.start_games(7)
+    before = learner.weights.copy()
+    for t in range(3):
+        together = games.step_logits(obs[t])
+        assert together.shape == (7, 2, 5) and together.dtype == np.float64
+        games.record_actions(np.zeros((7, 2), np.int64))
+        for g in range(7):
+            assert learner.step_logits(obs[t, g]).tobytes() == together[g].tobytes(), (t, g)
+    learner.update(Transition(0, np.full(8, 0.25), 1, 1.0))  # the games keep their snapshot
+    assert np.array_equal(games.weights, before)
+    assert not np.array_equal(learner.weights, before)
+
+
 def test_student_loop_drives_sarsa_like_its_own_loop() -> None:
     """The advised student's step (method none) makes the same draws and updates as
     ``run_episode``: step_logits → propose → step → finish."""

@@ -599,7 +599,7 @@ def test_an_unreachable_ray_address_is_a_prompt_one_line_error(built, tmp_path, 
     assert "check --address" in result.stderr  # before Ray is even imported (it is not here)
 
 
-def test_an_evaluation_episode_of_a_coma_student_costs_a_twentieth_of_a_training_one() -> None:
+def test_an_evaluation_episode_costs_a_fraction_of_a_training_one_where_games_are_batched() -> None:
     from dataclasses import asdict
 
     from eaa_cli.stages.advise import AdviseConfig
@@ -616,7 +616,8 @@ def test_an_evaluation_episode_of_a_coma_student_costs_a_twentieth_of_a_training
     aa = work_units("advise", doc("aa", "4room", "coma"))
     assert aa == pytest.approx(600 + points * 20 * 0.05)  # one curve
     sarsa = work_units("advise", doc("eaa", "hfo", "sarsa"))
-    assert sarsa == pytest.approx(600 + points * 20 * 2)  # played one at a time
+    assert sarsa == pytest.approx(600 + points * 20 * 2 * EVAL_EPISODE_COST["sarsa"])
+    assert 0.05 < EVAL_EPISODE_COST["sarsa"] < 1.0  # batched, but the simulator's cycles are not
 
 
 def test_a_nested_config_table_changes_only_the_fields_it_names() -> None:

@@ -94,6 +94,7 @@ __all__ = [
     "TileCoder",
     "Transition",
     "SarsaLearner",
+    "SarsaGames",
     "SarsaRecorder",
     "SarsaEpisode",
     "run_episode",
@@ -573,6 +574,11 @@ class SarsaLearner:
     def record_actions(self, actions: NDArray[np.int64]) -> None:
         """Nothing to record: the policy does not read its past actions."""
 
+    def start_games(self, n_games: int) -> SarsaGames:
+        """The Q-values over ``n_games`` episodes stepped together (greedy evaluation), on a
+        snapshot of the current weights."""
+        return SarsaGames(self, n_games=int(n_games))
+
     def act(
         self,
         obs: NDArray[np.float32],
@@ -696,6 +702,43 @@ class SarsaLearner:
 # --------------------------------------------------------------------------------------------------
 # Online recorder: the decision epochs of one episode
 # --------------------------------------------------------------------------------------------------
+
+
+class SarsaGames:
+    """A :class:`SarsaLearner`'s Q-values over ``n_games`` episodes at once (greedy evaluation):
+    each step takes every game's observations ``(n_games, n_agents, obs_dim)`` in one call. Game
+    k's values are, bit for bit, those of :meth:`SarsaLearner.step_logits` in an episode of its
+    own (the sum over a row's active tiles is the same product per row)."""
+
+    def __init__(self, learner: SarsaLearner, *, n_games: int) -> None:
+        self.n_games, self.n_agents = n_games, learner.n_agents
+        self.n_actions, self.obs_dim = learner.n_actions, learner.obs_dim
+        self.coder = learner.coder
+        self.weights = learner.weights.copy()
+        """(n_agents, n_weights) the snapshot the games are played with"""
+        self._features = learner.features
+        self._ones = learner._ones
+        self._agents = np.tile(learner._agent_rows, (n_games, 1))  # (games × agents, 1)
+        self._row_offset = np.tile(learner._row_offset, (n_games, 1))
+
+    def step_logits(self, obs: NDArray[np.float32]) -> NDArray[np.float64]:
+        """Q-values ``(n_games, n_agents, n_actions)`` of every game's agents."""
+        obs = np.asarray(obs)
+        shape = (self.n_games, self.n_agents, self.obs_dim)
+        assert obs.shape == shape, f"obs must be {shape}; got {obs.shape}"
+        features = self._features(obs.reshape(-1, self.obs_dim))
+        if self.coder.hashed:
+            idx = self.coder.indices(features)  # (games × agents, A, F·J)
+            q: NDArray[np.float64] = self.weights[self._agents[:, :, None], idx].sum(axis=-1)
+        else:
+            rows = self.coder.tile_rows(features)
+            rows += self._row_offset
+            table = self.weights.reshape(-1, self.n_actions)
+            q = self._ones @ table.take(rows, axis=0)
+        return q.reshape(self.n_games, self.n_agents, self.n_actions)
+
+    def record_actions(self, actions: NDArray[np.int64]) -> None:
+        """Nothing to record: the policy does not read its past actions."""
 
 
 class SarsaRecorder:
