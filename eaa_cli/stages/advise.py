@@ -637,7 +637,7 @@ def run_student(
         and method.reuse_rule is None
         else None
     )
-    # multi-agent students with a batched actor (COMA) step both curves' games together, on
+    # multi-agent students with a batched actor (COMA, SARSA) step both curves' games together, on
     # one env per game
     team_envs = (
         [make(env_id, **env_overrides) for _ in range(2 * len(eval_seeds))]
