@@ -344,6 +344,50 @@ def test_write_reuse_writes_the_bytes_of_a_reuse_event(tmp_path, monkeypatch, ca
         )
 
 
+@pytest.mark.parametrize("cache", [4096, 2])
+def test_write_reject_writes_the_bytes_of_a_reject_event(tmp_path, monkeypatch, cache):
+    import eaa_cli.events.log as log_module
+
+    monkeypatch.setattr(log_module, "_REUSE_CACHE", cache)  # 2: the cache is cleared and refilled
+    rng = np.random.default_rng(1)
+    names = ["room 0: rubble seen", "room 2: rubble seen", 'a "quoted" feature']
+    calls = []
+    for k in range(300):
+        calls.append(
+            {
+                "episode": int(rng.integers(0, 10**7)) if k % 7 else np.int64(k),
+                "step": int(rng.integers(0, 200)) if k % 4 else np.int32(k % 50),
+                "agent": str(rng.choice(["medic", "engineer"])),
+                "reason": str(rng.choice(["target_only", "source_only"])),
+                "features": tuple(sorted(rng.choice(names, int(rng.integers(1, 3)), False))),
+                "source": str(rng.choice(["advice", "internal_model"])),
+                "clock": 3 * k + int(rng.integers(0, 2)),
+            }
+        )
+    reuse = {"leaf_id": 2, "action": 1, "explanation_ids": [0], "memory_key": None}
+    with EventWriter(tmp_path / "fast.mcap", metadata={"seed": "0"}) as w:
+        log = WriterLog(w)
+        for k, c in enumerate(calls):
+            log.reject(**c)
+            if k % 3 == 0:  # interleaved with /reuse, whose payloads share the cache
+                log.reuse(episode=k, step=1, agent="medic", clock=c["clock"], **reuse)
+    with EventWriter(tmp_path / "slow.mcap", metadata={"seed": "0"}) as w:
+        for k, c in enumerate(calls):
+            fields = {key: v for key, v in c.items() if key != "clock"}
+            w.write(Reject(**{**fields, "features": list(c["features"])}), clock=c["clock"])
+            if k % 3 == 0:
+                w.write(Reuse(episode=k, step=1, agent="medic", **reuse), clock=c["clock"])
+    assert (tmp_path / "fast.mcap").read_bytes() == (tmp_path / "slow.mcap").read_bytes()
+    got = [e for topic, e in read_events(tmp_path / "fast.mcap") if topic == "/reject"]
+    assert [(e["episode"], e["features"]) for e in got] == [
+        (int(c["episode"]), list(c["features"])) for c in calls
+    ]
+    with EventWriter(tmp_path / "bad.mcap") as w, pytest.raises((TypeError, ValueError)):
+        w.write_reject(
+            episode=0, step=0, agent="medic", reason="x", features=[], source="teacher", clock=0
+        )
+
+
 def test_nan_and_inf_are_written_as_null_and_numpy_scalars_as_numbers(tmp_path):
     event = Episode(
         episode=np.int64(2),

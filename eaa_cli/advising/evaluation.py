@@ -4,10 +4,10 @@ Clean evaluation is greedy, with no teacher: the *deployed* student (its interna
 memory baseline's advice memory, where they decide, else its policy) or the *policy* alone.
 :func:`run_eval_episode` plays one episode; :func:`run_eval_games` (single-agent students on a
 vectorised env) and :func:`run_eval_team_games` (multi-agent students with a batched actor: COMA,
-SARSA) play the episodes of an evaluation point together, one forward pass per step for all of them, with
-the same results per seed. ``legacy`` evaluation (:func:`run_eval_episode` with a ``teacher``)
-reproduces the original's mixed protocol: the internal model, else the teacher advising for free
-while budget remains, else an action sampled at ε = 0 (spec §9.3).
+SARSA) play the episodes of an evaluation point together, one forward pass per step for all of
+them, with the same results per seed. ``legacy`` evaluation (:func:`run_eval_episode` with a
+``teacher``) reproduces the original's mixed protocol: the internal model, else the teacher
+advising for free while budget remains, else an action sampled at ε = 0 (spec §9.3).
 
 Reads and writes nothing.
 """

@@ -646,6 +646,18 @@ def _reject(
     counts[3] += 1
     student.n_reject[i] += 1
     if log is not None:
+        fast = getattr(log, "reject", None)  # events.WriterLog: the same bytes, no event object
+        if fast is not None:
+            fast(
+                episode=episode_idx,
+                step=t,
+                agent=student.agents[i],
+                reason=rejection.reason,
+                features=rejection.features,
+                source=source,
+                clock=clock + t,
+            )
+            return
         log(
             Reject(
                 episode=episode_idx,

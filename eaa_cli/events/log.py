@@ -34,6 +34,7 @@ from eaa_cli.events.schema import (
     SPECS_BY_TYPE,
     Event,
     EventSpec,
+    Reject,
     Reuse,
 )
 
@@ -66,7 +67,7 @@ NS_PER_CLOCK = 1_000_000
 TIME_METADATA = "eaa.time"
 """the metadata record that says how the file's ``log_time`` maps to the logical clock"""
 _NS_PER_EVENT = NS_PER_CLOCK // CLOCK_RESOLUTION
-_REUSE_CACHE = 4096  # encoded /reuse payload parts kept by EventWriter.write_reuse
+_REUSE_CACHE = 4096  # encoded payload parts kept by EventWriter.write_reuse / write_reject
 _TIME_RECORD = {"epoch_ns": str(TIME_EPOCH_NS), "ns_per_log_time": str(_NS_PER_EVENT)}
 DEFAULT_CHUNK_SIZE = 1024 * 1024
 """uncompressed bytes after which a chunk is closed even without flush() (mcap's default, 1 MiB)."""
@@ -138,7 +139,7 @@ class EventWriter:
         self.flush_every = flush_every
         self.n_messages = 0
         self.n_episodes = 0
-        self._reuse_parts: dict[tuple[Any, ...], tuple[bytes, bytes]] = {}
+        self._payload_parts: dict[tuple[Any, ...], tuple[bytes, bytes]] = {}
         self._stream: IO[bytes] | None = None
         self._writer: ChunkWriter | None = None
         self._channels: dict[str, int] = {}
@@ -230,44 +231,79 @@ class EventWriter:
 
         A reusing student logs one ``/reuse`` per reused agent-step, most of them repeating the
         same branch, so the payload around ``episode`` and ``step`` is encoded once per (agent,
-        leaf, action, explanations, memory key) and kept (up to ``_REUSE_CACHE`` of them).
+        leaf, action, explanations, memory key) and kept (up to ``_REUSE_CACHE`` payloads of
+        either kind).
         """
-        key = (agent, leaf_id, action, tuple(explanation_ids), memory_key)
-        parts = self._reuse_parts.get(key)
+        key = (Reuse, agent, leaf_id, action, tuple(explanation_ids), memory_key)
+        parts = self._payload_parts.get(key)
         if parts is None:
-            parts = self._encode_reuse_parts(key)
+            event = Reuse(
+                episode=0,
+                step=0,
+                agent=agent,
+                leaf_id=leaf_id,
+                action=action,
+                explanation_ids=list(explanation_ids),
+                memory_key=memory_key,
+            )
+            parts = self._encode_parts(key, event)
+        return self._write_parts(Reuse, parts, episode, step, clock)
+
+    def write_reject(
+        self,
+        *,
+        episode: int,
+        step: int,
+        agent: str,
+        reason: str,
+        features: Sequence[str],
+        source: str,
+        clock: int,
+    ) -> int:
+        """``write(Reject(...), clock=clock)`` without building the event: the same bytes.
+
+        A transfer student's reflection rejects at most steps of a run in an env the teacher did
+        not know, nearly always for the same few (agent, reason, features, source); their
+        payloads are encoded once and kept, as :meth:`write_reuse` does.
+        """
+        key = (Reject, agent, reason, tuple(features), source)
+        parts = self._payload_parts.get(key)
+        if parts is None:
+            event = Reject(
+                episode=0,
+                step=0,
+                agent=agent,
+                reason=reason,
+                features=list(features),
+                source=source,  # type: ignore[arg-type]  # checked by the payload
+            )
+            parts = self._encode_parts(key, event)
+        return self._write_parts(Reject, parts, episode, step, clock)
+
+    def _write_parts(
+        self, cls: type, parts: tuple[bytes, bytes], episode: int, step: int, clock: int
+    ) -> int:
         if type(episode) is not int:
             episode = operator.index(episode)
         if type(step) is not int:
             step = operator.index(step)
         head, mid = parts
         data = b"%b%d%b%d}" % (head, episode, mid, step)
-        return self._write_data(self._channel(Reuse), data, clock)
+        return self._write_data(self._channel(cls), data, clock)
 
-    def _encode_reuse_parts(self, key: tuple[Any, ...]) -> tuple[bytes, bytes]:
-        agent, leaf_id, action, explanation_ids, memory_key = key
-        # the payload with marker values; sorted keys put "episode" before "step", "step" last
+    def _encode_parts(self, key: tuple[Any, ...], event: Event) -> tuple[bytes, bytes]:
+        """The payload of ``event`` (made with episode 0, step 0) split around those two values;
+        sorted keys put "episode" before "step", and "step" last."""
         data = orjson.dumps(
-            SPECS_BY_TYPE[Reuse].to_payload(
-                Reuse(
-                    episode=0,
-                    step=0,
-                    agent=agent,
-                    leaf_id=leaf_id,
-                    action=action,
-                    explanation_ids=list(explanation_ids),
-                    memory_key=memory_key,
-                )
-            ),
-            option=orjson.OPT_SORT_KEYS,
+            SPECS_BY_TYPE[type(event)].to_payload(event), option=orjson.OPT_SORT_KEYS
         )
         head, sep, rest = data.partition(b'"episode":0,')
         mid, sep2, tail = rest.rpartition(b'"step":0')
         assert sep and sep2 and tail == b"}", data
         parts = (head + b'"episode":', b"," + mid + b'"step":')
-        if len(self._reuse_parts) >= _REUSE_CACHE:
-            self._reuse_parts.clear()
-        self._reuse_parts[key] = parts
+        if len(self._payload_parts) >= _REUSE_CACHE:
+            self._payload_parts.clear()
+        self._payload_parts[key] = parts
         return parts
 
     def _channel(self, cls: type) -> tuple[EventSpec, int]:
@@ -350,14 +386,16 @@ class EventWriter:
 
 class WriterLog:
     """The ``log(event, clock)`` callback of an advised run, writing to an open
-    :class:`EventWriter`; ``log.reuse(...)`` writes a ``/reuse`` without building the event
-    (:meth:`EventWriter.write_reuse`), which the student's loop uses where it has one."""
+    :class:`EventWriter`; ``log.reuse(...)`` and ``log.reject(...)`` write a ``/reuse`` or a
+    ``/reject`` without building the event (:meth:`EventWriter.write_reuse`,
+    :meth:`EventWriter.write_reject`), which the student's loop uses where it has them."""
 
-    __slots__ = ("_write", "reuse")
+    __slots__ = ("_write", "reuse", "reject")
 
     def __init__(self, writer: EventWriter) -> None:
         self._write = writer.write
         self.reuse = writer.write_reuse
+        self.reject = writer.write_reject
 
     def __call__(self, event: Event, clock: int) -> None:
         self._write(event, clock=clock)
