@@ -86,7 +86,9 @@ RATES: dict[tuple[str, str], float] = {
     ("advise", "usar-4room-rubble3"): 240.0,
     ("advise", "usar-14room"): 64.0,  # 16,000 episodes in ≈ 250 s (paper scale)
     ("advise", "pacman-classic"): 53.0,
-    ("advise", "hfo-2v2"): 100.0,  # EAA: 2,000 episodes + 201 × 40 evaluation episodes in 50 s
+    # EAA: 2,000 episodes + 201 × 40 evaluation episodes; batched evaluation made the cell
+    # 0.47-0.76 × as long as the 54-65 s it took under the reference load
+    ("advise", "hfo-2v2"): 140.0,
     ("transfer", "usar-4room-rubble3"): 250.0,
     ("transfer", "usar-4room"): 250.0,
     ("transfer", "usar-4room-norubble"): 580.0,
