@@ -153,7 +153,8 @@ signed counterfactual advantage, and the imitation term stops where the network'
 already is the guided one. The source teacher's paths can be wrong in the target: there the
 critic's negative advantage is evidence, not bias, and a student that keeps imitating them learns
 the target's own skills (digging) more slowly (docs/learning-from-advice.md). For the same reason
-it replays no advice (``advice_replay`` 0)."""
+it replays no advice (``advice_replay`` 0): measured on Fig. 6's tree-only panel, replay lowers
+the early return of every heuristic by 0.6-1.8 and the AUC of three of four."""
 
 _CURVE_POINTS = 200  # eval_every default = episodes // 200, so a curve has >= 200 points
 
