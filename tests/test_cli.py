@@ -338,3 +338,19 @@ def test_a_mistyped_store_is_refused_by_commands_that_only_read(tmp_path: Path, 
             "artefact into it first"
         )
     assert not typo.exists()
+
+
+def test_the_advice_replay_help_states_the_stages_defaults() -> None:
+    """The CLI does not import the stages (torch) to print its help, so the per-stage defaults of
+    ``--advice-replay`` are written in the help text; they must be the stages' own."""
+    import re
+
+    from eaa_cli.cli.students import AdviceReplayOpt
+    from eaa_cli.stages.advise import ADVISED_COMA, TRANSFER_COMA
+    from eaa_cli.stages.transfer import CONTINUE_COMA
+
+    help_text = AdviceReplayOpt.__metadata__[0].help
+    found = re.search(r"default: advise (\d+), transfer (\d+)\)", help_text)
+    assert found is not None, help_text
+    assert int(found.group(1)) == ADVISED_COMA.advice_replay
+    assert int(found.group(2)) == TRANSFER_COMA.advice_replay == CONTINUE_COMA.advice_replay
