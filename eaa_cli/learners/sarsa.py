@@ -431,6 +431,27 @@ class TileCoder:
         )
 
 
+def _table_q(
+    coder: TileCoder,
+    weights: NDArray[np.float64],
+    features: NDArray[np.float64],
+    agents: NDArray[np.int64],
+    row_offset: NDArray[np.int64],
+    ones: NDArray[np.float64],
+) -> NDArray[np.float64]:
+    """Q of every row of ``features`` (B, F), all actions, from the table of agent ``agents[b]``
+    (B, 1); ``row_offset`` (B, 1) is where that agent's tile rows start, ``ones`` (F·J,) ones."""
+    if coder.hashed:
+        idx = coder.indices(features)  # (B, A, F·J)
+        q: NDArray[np.float64] = weights[agents[:, :, None], idx].sum(axis=-1)
+        return q
+    rows = coder.tile_rows(features)  # (B, F·J)
+    rows += row_offset
+    table = weights.reshape(-1, coder.n_actions)  # every agent's tile rows, (rows, A)
+    # Σ over the active tiles as a product with ones: ~4x faster than .sum(axis=1) here
+    return ones @ table.take(rows, axis=0)
+
+
 # --------------------------------------------------------------------------------------------------
 # Learner
 # --------------------------------------------------------------------------------------------------
@@ -533,16 +554,9 @@ class SarsaLearner:
 
     def _q(self, features: NDArray[np.float64]) -> NDArray[np.float64]:
         """Q of agent b's row of ``features`` (n_agents, F), all actions."""
-        coder = self.coder
-        if coder.hashed:
-            idx = coder.indices(features)  # (n_agents, A, F·J)
-            q: NDArray[np.float64] = self.weights[self._agent_rows[:, :, None], idx].sum(axis=-1)
-            return q
-        rows = coder.tile_rows(features)  # (n_agents, F·J)
-        rows += self._row_offset
-        table = self.weights.reshape(-1, self.n_actions)  # every agent's tile rows, (rows, A)
-        # Σ over the active tiles as a product with ones: ~4x faster than .sum(axis=1) here
-        return self._ones @ table.take(rows, axis=0)
+        return _table_q(
+            self.coder, self.weights, features, self._agent_rows, self._row_offset, self._ones
+        )
 
     def _slots(self, features: NDArray[np.number[Any]], actions: list[int]) -> NDArray[np.int64]:
         """Weight slots (in one agent's table) of the active tiles of each (features row,
@@ -727,14 +741,7 @@ class SarsaGames:
         shape = (self.n_games, self.n_agents, self.obs_dim)
         assert obs.shape == shape, f"obs must be {shape}; got {obs.shape}"
         features = self._features(obs.reshape(-1, self.obs_dim))
-        if self.coder.hashed:
-            idx = self.coder.indices(features)  # (games × agents, A, F·J)
-            q: NDArray[np.float64] = self.weights[self._agents[:, :, None], idx].sum(axis=-1)
-        else:
-            rows = self.coder.tile_rows(features)
-            rows += self._row_offset
-            table = self.weights.reshape(-1, self.n_actions)
-            q = self._ones @ table.take(rows, axis=0)
+        q = _table_q(self.coder, self.weights, features, self._agents, self._row_offset, self._ones)
         return q.reshape(self.n_games, self.n_agents, self.n_actions)
 
     def record_actions(self, actions: NDArray[np.int64]) -> None:
