@@ -287,6 +287,68 @@ def test_the_teacher_network_sees_every_step_with_the_executed_actions() -> None
     np.testing.assert_array_equal(np.array(recorded), res.batch.actions)
 
 
+class _CountingNet:
+    """A feed-forward network with fixed logits that counts its forward passes."""
+
+    recurrent = False
+    n_agents, obs_dim, n_actions = 2, N_OBS, N_ACT
+
+    def __init__(self, logits: np.ndarray) -> None:
+        self.logits, self.calls = logits, 0
+
+    def start_episode(self) -> None:
+        pass
+
+    def step_logits(self, obs: np.ndarray) -> np.ndarray:
+        self.calls += 1
+        return self.logits.copy()
+
+    def record_actions(self, actions: np.ndarray) -> None:
+        pass
+
+
+def test_see_defers_the_teachers_decision_to_advise_and_gives_observes_advice() -> None:
+    rng = np.random.default_rng(0)
+    obs = rng.random((2, N_OBS)).astype(np.float32)
+    masks = np.ones((2, N_ACT), np.int8)
+    masks[1, 2] = 0
+    logits = rng.standard_normal((2, N_ACT)).astype(np.float32)
+    advice = []
+    for lazy in (False, True):
+        net = _CountingNet(logits)
+        h = make_heuristic("mistake", HeuristicConfig(threshold=0.0), n_agents=2)
+        teacher = Teacher(network=net, tree=_policy(), heuristic=h, budget=10)
+        if lazy:
+            assert teacher.see(obs, masks, obs, student_logits=logits) is True
+            assert net.calls == 0  # a feed-forward teacher waits until it is asked
+        else:
+            teacher.observe(obs, masks, obs, student_logits=logits)
+        got = [
+            teacher.advise(i, student_action=5, tree_input=obs[i], training=True) for i in range(2)
+        ]
+        assert net.calls == 1  # once per step, however many agents ask
+        advice.append(got)
+    assert advice[0] == advice[1] and all(a is not None for a in advice[0])
+    # an ε-sampling teacher draws at see() time, so the rng stream is observe()'s
+    draws = []
+    for lazy in (False, True):
+        teacher = Teacher(network=_CountingNet(logits), tree=_policy(), heuristic=h, budget=10)
+        step_rng = np.random.default_rng(7)
+        call = teacher.see if lazy else teacher.observe
+        call(obs, masks, obs, student_logits=logits, epsilon=0.9, rng=step_rng)
+        draws.append(
+            (
+                step_rng.random(),
+                teacher.advise(0, student_action=5, tree_input=obs[0], training=True),
+            )
+        )
+    assert draws[0] == draws[1]
+    # a spent budget: a feed-forward teacher skips the step altogether
+    spent = Teacher(network=_CountingNet(logits), tree=_policy(), heuristic=h, budget=0)
+    assert spent.see(obs, masks, obs, student_logits=logits) is False
+    assert spent.advise(0, student_action=5, tree_input=obs[0], training=True) is None
+
+
 def test_evaluation_uses_no_teacher_and_no_budget() -> None:
     student, teacher = _student(), _teacher(budget=1000)
     _episode(student, teacher)

@@ -93,7 +93,7 @@ def run_eval_episode(
             else None
         )
         if teacher is not None:  # legacy
-            teacher.observe(obs, masks, x, student_logits=logits)
+            teacher.see(obs, masks, x, student_logits=logits)
         proposal = actions.copy()
         for i in range(n):
             if memory is not None:  # the deployed memory baseline: reuse, never ask

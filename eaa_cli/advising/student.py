@@ -345,7 +345,7 @@ def run_training_episode(
             else None
         )
         if teacher is not None:
-            teacher.observe(
+            teacher.see(
                 obs,
                 masks,
                 x,

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -126,6 +127,9 @@ class Teacher:
         # student's logit range and the budget left at each decision
         self._context = bool(getattr(heuristic, "uses_context", False))
         self._student_importance: NDArray[np.float64] | None = None
+        self._logits: NDArray[np.float32] | None = None
+        # the seen step (obs, masks, tree inputs, student logits) until _decide() uses it
+        self._pending: tuple[Any, ...] | None = None
 
     @property
     def budget(self) -> int:
@@ -170,23 +174,56 @@ class Teacher:
         epsilon, rng : sample the network's action at ε instead of greedy (the original's ε-noisy
             teacher, spec §9.5; only with ``legacy_teacher_epsilon``)
         """
+        if not self.see(
+            obs, masks, tree_inputs, student_logits=student_logits, epsilon=epsilon, rng=rng
+        ):
+            return None, None
+        return self._decide()
+
+    def see(
+        self,
+        obs: NDArray[np.float32],
+        masks: NDArray[np.int8],
+        tree_inputs: NDArray[np.float32] | None,
+        *,
+        student_logits: NDArray[np.float32] | None = None,
+        epsilon: float | None = None,
+        rng: np.random.Generator | None = None,
+    ) -> bool:
+        """:meth:`observe` this step, deciding the teacher's actions only when :meth:`advise`
+        first needs them (most steps of an advised run never ask). Returns False when the step is
+        skipped (see :meth:`observe`).
+
+        Advances what must advance at every step: a recurrent network's state, and the ε draw of
+        an ε-sampling teacher (so the rng stream is :meth:`observe`'s). The advice is the same.
+        """
         recurrent = self.network is not None and getattr(self.network, "recurrent", True)
+        self._actions = self._importance = self._tree_actions = None
+        self._student_importance = self._logits = None
         if self.budget <= 0 and not recurrent:
             # nothing left to advise and no recurrent state to keep up to date: skip the work
-            self._actions = self._importance = self._tree_actions = None
-            return None, None
-        if self.tree is not None and tree_inputs is not None:
-            probs = self.tree.action_probs(tree_inputs)
-            self._tree_actions = masked_greedy(probs, masks)
-        else:
-            self._tree_actions = None
-        if self.network is not None:
-            logits = self.network.step_logits(obs)
-            if epsilon is None:
-                self._actions = greedy_actions(logits, masks)
-            else:
+            self._pending = None
+            return False
+        if self.network is not None and (recurrent or epsilon is not None):
+            self._logits = self.network.step_logits(obs)
+            if epsilon is not None:
                 assert rng is not None, "an ε-sampling teacher needs an rng"
-                self._actions = sample_actions(logits, masks, epsilon, rng)
+                self._actions = sample_actions(self._logits, masks, epsilon, rng)
+        self._pending = (obs, masks, tree_inputs, student_logits)
+        return True
+
+    def _decide(self) -> tuple[NDArray[np.int64] | None, NDArray[np.float64] | None]:
+        """The seen step's actions and I(s), computed once."""
+        if self._pending is None:
+            return self._actions, self._importance
+        obs, masks, x, student_logits = self._pending
+        self._pending = None
+        if self.tree is not None and x is not None:
+            self._tree_actions = masked_greedy(self.tree.action_probs(x), masks)
+        if self.network is not None:
+            logits = self._logits if self._logits is not None else self.network.step_logits(obs)
+            if self._actions is None:
+                self._actions = greedy_actions(logits, masks)
             self._importance = importance(logits, masks)
         else:
             assert self._tree_actions is not None, "a tree-only teacher needs tree inputs"
@@ -218,8 +255,9 @@ class Teacher:
         pool = agent_idx if self.budget_per_agent else 0
         if self._pools[pool] <= 0:
             return None
+        self._decide()
         assert self._actions is not None and self._importance is not None, (
-            "call observe() before advise()"
+            "call observe() or see() before advise()"
         )
         action = int(self._actions[agent_idx])
         imp = float(self._importance[agent_idx])
