@@ -224,6 +224,9 @@ def test_paths_equal_sklearn_decision_path() -> None:
         assert list(expl.node_ids) == expected, i
         assert expl.holds(states[i])
         assert tree.explain_one(states[i]) == expl  # the one-state Python walk agrees
+        names = tuple(c.feature_name for c in expl.conditions)
+        assert tree.tested_feature_names(states[i]) == names  # first walk, then remembered
+        assert tree.tested_feature_names(states[i]) == names
         for cond in expl.conditions:  # the observed value is the float32 the tree compared
             assert cond.value == float(np.float32(states[i, cond.feature_idx]))
     np.testing.assert_array_equal(batch.leaf, clf.apply(states.astype(np.float32)))

@@ -93,6 +93,23 @@ def test_reflection_rejects_explanations_that_test_source_only_features() -> Non
     assert reflection.check(0, x) is None
 
 
+def test_reflection_verdicts_are_remembered_and_equal_fresh_ones() -> None:
+    env = make(TARGET)
+    shift = FeatureShift.between(make(SOURCE), env)
+    names = list(env.feature_names)
+    rng = np.random.default_rng(3)
+    rows = (rng.random((40, env.obs_dim)) < 0.4).astype(np.float32)
+    calls = [(int(rng.integers(2)), rows[int(rng.integers(40))]) for _ in range(400)]
+    tested = [tuple(rng.choice(names, size=3, replace=False)) for _ in range(400)]
+    kept = Reflection(shift, env)
+    for (agent, row), feats in zip(calls, tested, strict=True):
+        assert kept.check(agent, row, feats) == Reflection(shift, env).check(agent, row, feats)
+    reverse = Reflection(FeatureShift.between(env, make(SOURCE)), make(SOURCE))  # source-only
+    for (agent, row), feats in zip(calls, tested, strict=True):
+        fresh = Reflection(FeatureShift.between(env, make(SOURCE)), make(SOURCE))
+        assert reverse.check(agent, row, iter(feats)) == fresh.check(agent, row, list(feats))
+
+
 # --- the stage ----------------------------------------------------------------------------------
 
 

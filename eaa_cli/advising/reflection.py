@@ -121,7 +121,11 @@ class Reflection:
     Parameters
     ----------
     shift : the source → target feature shift
-    target_env : the target env (its feature names and its agents' local views)
+    target_env : the target env (its feature names and its agents' local views;
+        ``local_features(agent_idx, obs_row)`` must depend on its arguments alone)
+
+    A verdict depends only on its inputs, so it is computed once per distinct (tested features)
+    and (agent, observation row) and then looked up.
     """
 
     def __init__(self, shift: FeatureShift, target_env: Any) -> None:
@@ -130,6 +134,9 @@ class Reflection:
         names = tuple(target_env.feature_names)
         self._target_only_idx = frozenset(i for i, n in enumerate(names) if n in shift.target_only)
         self._names = names
+        # verdicts are pure functions of their inputs, and a student meets few distinct ones
+        self._source_verdicts: dict[tuple[str, ...], Rejection | None] = {}
+        self._target_verdicts: dict[tuple[int, str, bytes], Rejection | None] = {}
 
     def check(
         self, agent_idx: int, obs_row: NDArray[np.number[Any]], tested_features: Iterable[str] = ()
@@ -142,17 +149,37 @@ class Reflection:
         obs_row : the agent's observation
         tested_features : names of the features the explanation (decision path) tests
         """
-        bad = sorted({f for f in tested_features if f in self.shift.source_only})
-        if bad:
-            return Rejection(SOURCE_ONLY, tuple(bad))
+        if self.shift.source_only:
+            tested = tuple(tested_features)
+            if tested in self._source_verdicts:
+                verdict = self._source_verdicts[tested]
+            else:
+                bad = sorted({f for f in tested if f in self.shift.source_only})
+                verdict = Rejection(SOURCE_ONLY, tuple(bad)) if bad else None
+                _remember(self._source_verdicts, tested, verdict)
+            if verdict is not None:
+                return verdict
         if not self._target_only_idx:
             return None
         row = np.asarray(obs_row).reshape(-1)
+        key = (int(agent_idx), row.dtype.str, row.tobytes())
+        if key in self._target_verdicts:
+            return self._target_verdicts[key]
         active = [
             self._names[i]
             for i in env_local_features(self.env, agent_idx, row)
             if i in self._target_only_idx and row[i] != 0
         ]
-        if active:
-            return Rejection(TARGET_ONLY, tuple(sorted(active)))
-        return None
+        verdict = Rejection(TARGET_ONLY, tuple(sorted(active))) if active else None
+        _remember(self._target_verdicts, key, verdict)
+        return verdict
+
+
+_MAX_VERDICTS = 65_536
+"""Verdicts one :class:`Reflection` keeps (real-valued observations would grow it without end)."""
+
+
+def _remember(cache: dict[Any, Rejection | None], key: Any, verdict: Rejection | None) -> None:
+    if len(cache) >= _MAX_VERDICTS:
+        cache.clear()
+    cache[key] = verdict

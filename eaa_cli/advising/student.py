@@ -683,6 +683,5 @@ def reflect_on_teacher(
     tree would explain this state with (none without a tree)."""
     tested: tuple[str, ...] = ()
     if teacher.tree is not None and x is not None:
-        path = teacher.tree.trees[agent_idx].explain_one(x[agent_idx])
-        tested = tuple(c.feature_name for c in path.conditions)
+        tested = teacher.tree.trees[agent_idx].tested_feature_names(x[agent_idx])
     return reflection.check(agent_idx, obs_row, tested)

@@ -367,6 +367,7 @@ class TreeArrays:
         self._leaf_action_list = self._leaf_action.tolist()
         self._leaf_confidence_list = self._leaf_confidence.tolist()
         self._conditions: dict[tuple[int, float], Condition] = {}
+        self._leaf_tested: dict[int, tuple[str, ...]] = {}
 
     # --- construction -------------------------------------------------------------------------
 
@@ -612,6 +613,16 @@ class TreeArrays:
         while left[node] != _LEAF:
             node = left[node] if values[feature[node]] <= threshold[node] else right[node]
         return node
+
+    def tested_feature_names(self, x: NDArray[np.number[Any]]) -> tuple[str, ...]:
+        """Names of the features the decision path of one state tests, root first: the
+        ``feature_name`` of each of ``explain_one(x).conditions``."""
+        leaf = self.leaf_of(x)
+        names = self._leaf_tested.get(leaf)
+        if names is None:  # a leaf's path is unique: walk it once
+            names = tuple(c.feature_name for c in self.explain_one(x).conditions)
+            self._leaf_tested[leaf] = names
+        return names
 
     def action_probs_one(self, x: NDArray[np.number[Any]]) -> NDArray[np.float64]:
         """Leaf probabilities of one state over the whole action space, ``(n_actions,)``."""
