@@ -206,6 +206,24 @@ def test_tree_inputs_modes() -> None:
         tree_inputs(obs, None, 0, n_actions=3, mode="history")
 
 
+def test_one_step_inputs_equal_the_stacked_path() -> None:
+    rng = np.random.default_rng(0)
+    for mode in ("obs+last_action", "obs+last_action+step"):
+        for _ in range(50):
+            obs = rng.random((3, 5)).astype(np.float32)
+            prev = None if rng.random() < 0.2 else rng.integers(-1, 4, size=3)
+            step = int(rng.integers(0, 100))
+            one = tree_inputs(obs, prev, step, n_actions=4, mode=mode)
+            stacked = tree_inputs(
+                obs[None],
+                None if prev is None else prev[None],
+                np.array([step]),
+                n_actions=4,
+                mode=mode,
+            )[0]
+            assert one.dtype == np.float32 and one.tobytes() == stacked.tobytes()
+
+
 # --- fitted sklearn trees -------------------------------------------------------------------------
 
 

@@ -82,6 +82,7 @@ class InternalModel:
         self._depth: dict[int, int] = {}
         self._keys: dict[tuple[tuple[int, ...], int], int] = {}
         self._explanations: list[dict[str, Any]] = []
+        self._path_names: dict[int, tuple[str, ...]] = {}  # explanation id -> tested features
         self.n_received_ = 0
         self._arrays: _Compiled | None = None
 
@@ -229,8 +230,11 @@ class InternalModel:
 
     def path_feature_names(self, explanation_id: int) -> tuple[str, ...]:
         """Names of the features tested on stored explanation ``explanation_id``'s path."""
-        nodes = self._explanations[explanation_id]["node_ids"]
-        return tuple(self._split[n][2] for n in nodes[:-1])
+        names = self._path_names.get(explanation_id)
+        if names is None:  # a stored path's nodes and their splits never change
+            nodes = self._explanations[explanation_id]["node_ids"]
+            names = self._path_names[explanation_id] = tuple(self._split[n][2] for n in nodes[:-1])
+        return names
 
     def explanation_at(self, leaf: int) -> int:
         """Id of the stored explanation that set leaf node ``leaf`` (a node :meth:`decide`

@@ -94,6 +94,8 @@ def tree_inputs(
     x = np.asarray(obs, dtype=np.float32)
     if mode == "obs":
         return x
+    if x.ndim == 2 and np.ndim(step) == 0:  # one step of one episode: the advising loop's case
+        return _step_inputs(x, prev_actions, step, n_actions, mode == "obs+last_action+step")
     parts = [x]
     prev = (
         np.full(x.shape[:-1], -1, dtype=np.int64)
@@ -106,6 +108,26 @@ def tree_inputs(
         t = np.broadcast_to(np.asarray(step, dtype=np.float32)[..., None], x.shape[:-1])
         parts.append(t[..., None])
     return np.concatenate(parts, axis=-1)
+
+
+def _step_inputs(
+    x: NDArray[np.float32],
+    prev_actions: NDArray[np.integer[Any]] | None,
+    step: Any,
+    n_actions: int,
+    with_step: bool,
+) -> NDArray[np.float32]:
+    """:func:`tree_inputs` of one step ``(n_agents, obs_dim)``, written into one array."""
+    n, d = x.shape
+    out = np.zeros((n, d + n_actions + int(with_step)), dtype=np.float32)
+    out[:, :d] = x
+    if prev_actions is not None:
+        prev = np.asarray(prev_actions, dtype=np.int64).reshape(n)
+        rows = np.flatnonzero((prev >= 0) & (prev < n_actions))
+        out[rows, d + prev[rows]] = 1.0
+    if with_step:
+        out[:, -1] = np.asarray(step, dtype=np.float32)
+    return out
 
 
 def input_feature_names(
