@@ -905,6 +905,35 @@ def test_games_stepped_together_have_the_logits_of_their_own_episodes_bit_for_bi
             learner.record_actions(actions[t, g])
 
 
+def test_games_can_step_a_subset_and_a_follower_takes_its_leaders_state() -> None:
+    env = make("usar-4room")
+    learner = ComaLearner(
+        ComaConfig(),
+        obs_dim=env.obs_dim,
+        state_dim=env.state_dim,
+        n_actions=env.n_actions,
+        n_agents=2,
+        seed=4,
+    )
+    rng = np.random.default_rng(0)
+    obs = rng.random((5, 4, 2, env.obs_dim)).astype(np.float32)
+    obs[:, 3] = obs[:, 1]  # game 3 sees what game 1 sees
+    actions = rng.integers(0, env.n_actions, (5, 4, 2))
+    actions[:, 3] = actions[:, 1]
+    full, part = learner.start_games(4), learner.start_games(4)
+    for t in range(5):
+        every = full.step_logits(obs[t])
+        if t < 3:  # game 3 follows game 1: only games 0-2 step
+            some = part.step_logits(obs[t], np.array([0, 1, 2]))
+            assert some.tobytes() == every[:3].tobytes()
+        else:
+            if t == 3:
+                part.share_state(np.array([3]), np.array([1]))
+            assert part.step_logits(obs[t]).tobytes() == every.tobytes()
+        full.record_actions(actions[t])
+        part.record_actions(actions[t])
+
+
 # --------------------------------------------------------------------------------------------------
 # Advice replay (ComaConfig.advice_replay)
 # --------------------------------------------------------------------------------------------------

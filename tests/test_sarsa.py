@@ -299,6 +299,8 @@ def test_games_stepped_together_give_each_game_its_own_q_values(memory_size) -> 
         games.record_actions(np.zeros((7, 2), np.int64))
         for g in range(7):
             assert learner.step_logits(obs[t, g]).tobytes() == together[g].tobytes(), (t, g)
+        some = np.array([1, 4, 6])  # a subset of the games: their rows of the whole batch
+        assert games.step_logits(obs[t], some).tobytes() == together[some].tobytes()
     learner.update(Transition(0, np.full(8, 0.25), 1, 1.0))  # the games keep their snapshot
     assert np.array_equal(games.weights, before)
     assert not np.array_equal(learner.weights, before)

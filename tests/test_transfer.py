@@ -389,6 +389,19 @@ def test_eval_games_stepped_together_reflect_as_the_episodes_one_at_a_time(
         together = run_eval_team_games(envs, student, seeds, deployed=True)
         assert [(r, n, e.actions) for (r, n), e in zip(together, envs, strict=True)] == alone
         played[reflect] = alone
+        # both curves in one batch: a deployed game takes its policy twin's logits until the
+        # internal model first changes an action, and still plays its own episode
+        policy = []
+        for s in seeds:
+            one = action_recorder(make(TARGET))
+            res = run_eval_episode(one, student, seed=s, deployed=False)
+            policy.append((res.episode_return, res.length, one.actions))
+        envs = [action_recorder(make(TARGET)) for _ in range(2 * len(seeds))]
+        both = run_eval_team_games(
+            envs, student, seeds * 2, deployed=[False] * len(seeds) + [True] * len(seeds)
+        )
+        assert [(r, n, e.actions) for (r, n), e in zip(both, envs, strict=True)] == policy + alone
+        assert policy != alone  # the deployed games leave their twins
     assert played[True] != played[False]  # reflection changes some actions
 
 

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from eaa_cli.advising.student import METHODS, EpisodeResult, Student, reflect_on_teacher
 from eaa_cli.advising.teacher import Teacher
@@ -249,9 +250,11 @@ def run_eval_team_games(
     lengths = np.zeros(n_games, dtype=np.int64)
     running = np.ones(n_games, dtype=bool)
     games = np.arange(n_games)
+    leader, following = _leaders(seeds, flags)
     t = 0
     while t < limit and running.any():
-        actions = greedy_actions(actor.step_logits(obs), masks)
+        following = _still_following(actor, leader, following, running, obs, masks, prev)
+        actions = greedy_actions(_step_games(actor, obs, running, leader, following), masks)
         if models is not None:
             x = tree_inputs(obs, prev, t, n_actions=student.n_actions, mode=student.input_mode)
             for i in range(n):
@@ -276,6 +279,75 @@ def run_eval_team_games(
         prev = actions
         t += 1
     return [(float(r), int(k)) for r, k in zip(returns, lengths, strict=True)]
+
+
+def _leaders(
+    seeds: Sequence[int], flags: list[bool]
+) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """For each deployed game, the policy game of the same seed (-1: none). The two play the same
+    steps until the internal model first changes an action, so the follower takes the leader's
+    logits until then instead of computing them again."""
+    first: dict[int, int] = {}
+    for k, (s, deployed) in enumerate(zip(seeds, flags, strict=True)):
+        if not deployed:
+            first.setdefault(int(s), k)
+    leader = np.array(
+        [first.get(int(s), -1) if d else -1 for s, d in zip(seeds, flags, strict=True)],
+        dtype=np.int64,
+    )
+    return leader, leader >= 0
+
+
+def _still_following(
+    actor: Any,
+    leader: NDArray[np.int64],
+    following: NDArray[np.bool_],
+    running: NDArray[np.bool_],
+    obs: NDArray[np.float32],
+    masks: NDArray[np.int8],
+    prev: NDArray[np.int64],
+) -> NDArray[np.bool_]:
+    """``following`` without the games whose step differs from their leader's (observation, masks,
+    last actions, or the leader has ended); those take the leader's recurrent state, which is
+    theirs (the same history up to this step)."""
+    f = np.flatnonzero(following)
+    if f.size == 0:
+        return following
+    lead = leader[f]
+    same = (
+        running[lead]
+        & (obs[f] == obs[lead]).all(axis=(1, 2))
+        & (masks[f] == masks[lead]).all(axis=(1, 2))
+        & (prev[f] == prev[lead]).all(axis=1)
+    )
+    if same.all():
+        return following
+    broke = f[~same]
+    actor.share_state(broke, leader[broke])
+    following = following.copy()
+    following[broke] = False
+    return following
+
+
+def _step_games(
+    actor: Any,
+    obs: NDArray[np.float32],
+    running: NDArray[np.bool_],
+    leader: NDArray[np.int64],
+    following: NDArray[np.bool_],
+) -> NDArray[np.floating[Any]]:
+    """Every game's logits of this step: computed for the running games that follow no leader,
+    copied for the followers, zeros for the games that have ended (their actions are unused)."""
+    stepping = np.flatnonzero(running & ~following)
+    if stepping.size == running.size:
+        logits: NDArray[np.floating[Any]] = actor.step_logits(obs)
+        return logits
+    own = actor.step_logits(obs, stepping)
+    logits = np.zeros((running.size, *own.shape[1:]), dtype=own.dtype)
+    logits[stepping] = own
+    copied = np.flatnonzero(following & running)
+    logits[copied] = logits[leader[copied]]
+    return logits
 
 
 def _play(

@@ -472,13 +472,30 @@ class ActorGames:
         self._agent_idx = np.arange(n_agents)
         self._last_idx = np.full((n_games, n_agents), n_actions, dtype=np.int64)
 
-    def step_logits(self, obs: NDArray[np.float32]) -> NDArray[np.float32]:
-        """Logits ``(n_games, n_agents, n_actions)``; advances every game's hidden state."""
+    def step_logits(
+        self, obs: NDArray[np.float32], games: NDArray[np.int64] | None = None
+    ) -> NDArray[np.float32]:
+        """Logits ``(n_games, n_agents, n_actions)``; advances every game's hidden state.
+
+        With ``games`` (indices), only those games step: ``obs`` is still every game's, the
+        result is ``(len(games), n_agents, n_actions)`` and the other games' states stay put.
+        """
         stack = np.ascontiguousarray(obs, dtype=np.float32)
-        logits: NDArray[np.float32] = gru_step(
-            self.weights, self._xh, self._agent_idx, self._last_idx, stack
-        )[-1]
+        if games is None:
+            logits: NDArray[np.float32] = gru_step(
+                self.weights, self._xh, self._agent_idx, self._last_idx, stack
+            )[-1]
+            return logits
+        xh = self._xh[games]
+        logits = gru_step(self.weights, xh, self._agent_idx, self._last_idx[games], stack[games])[
+            -1
+        ]
+        self._xh[games] = xh
         return logits
+
+    def share_state(self, dst: NDArray[np.int64], src: NDArray[np.int64]) -> None:
+        """Games ``dst`` take the recurrent state of games ``src`` (which had the same history)."""
+        self._xh[dst] = self._xh[src]
 
     def record_actions(self, actions: NDArray[np.int64]) -> None:
         """Record the executed actions ``(n_games, n_agents)``, the next step's last actions."""

@@ -735,14 +735,25 @@ class SarsaGames:
         self._agents = np.tile(learner._agent_rows, (n_games, 1))  # (games × agents, 1)
         self._row_offset = np.tile(learner._row_offset, (n_games, 1))
 
-    def step_logits(self, obs: NDArray[np.float32]) -> NDArray[np.float64]:
-        """Q-values ``(n_games, n_agents, n_actions)`` of every game's agents."""
+    def step_logits(
+        self, obs: NDArray[np.float32], games: NDArray[np.int64] | None = None
+    ) -> NDArray[np.float64]:
+        """Q-values ``(n_games, n_agents, n_actions)`` of every game's agents; with ``games``
+        (indices), those games' only, ``(len(games), n_agents, n_actions)``."""
         obs = np.asarray(obs)
         shape = (self.n_games, self.n_agents, self.obs_dim)
         assert obs.shape == shape, f"obs must be {shape}; got {obs.shape}"
+        agents, offset = self._agents, self._row_offset
+        if games is not None:
+            obs = obs[games]
+            rows = (np.asarray(games)[:, None] * self.n_agents + np.arange(self.n_agents)).ravel()
+            agents, offset = agents[rows], offset[rows]
         features = self._features(obs.reshape(-1, self.obs_dim))
-        q = _table_q(self.coder, self.weights, features, self._agents, self._row_offset, self._ones)
-        return q.reshape(self.n_games, self.n_agents, self.n_actions)
+        q = _table_q(self.coder, self.weights, features, agents, offset, self._ones)
+        return q.reshape(-1, self.n_agents, self.n_actions)
+
+    def share_state(self, dst: NDArray[np.int64], src: NDArray[np.int64]) -> None:
+        """Nothing to share: the policy keeps no state between steps."""
 
     def record_actions(self, actions: NDArray[np.int64]) -> None:
         """Nothing to record: the policy does not read its past actions."""
