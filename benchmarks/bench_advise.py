@@ -6,10 +6,12 @@
    and ``decide_one`` answers them one at a time. Target: <= 5 µs per state, batched.
 2. Logging overhead: the same ``early`` EAA training episodes (same seed, hence the same advice)
    with every event written to ``events.mcap`` versus no event log, in CPU time. The two run
-   ``--repeats`` times as pairs (which one goes first alternates), and the overhead is the median
-   of the pairs' ratios: on a shared VM the speed of a core drifts by ±10 % within a minute, more
-   than the cost measured. The logged runs write and flush as the stages do
-   (``EventWriter.end_episode`` after each episode). Target: <= 5 % overhead.
+   ``--repeats`` times as pairs, and the overhead is the median of the pairs' ratios: on a shared
+   VM the speed of a core drifts by ±10 % within a minute, more than the cost measured, so with
+   two CPUs the two runs of a pair run at the same time, each pinned to its own CPU (swapped at
+   every pair); with one CPU, one after the other (the order alternates). The logged runs write
+   and flush as the stages do (``EventWriter.end_episode`` after each episode). Target: <= 5 %
+   overhead.
 
 Usage::
 
@@ -28,7 +30,10 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import concurrent.futures  # noqa: E402
 import json  # noqa: E402
+import math  # noqa: E402
+import multiprocessing  # noqa: E402
 import statistics  # noqa: E402
 import tempfile  # noqa: E402
 import time  # noqa: E402
@@ -159,27 +164,134 @@ def time_run(
     return elapsed, n
 
 
+class _TimedLog:
+    """:class:`WriterLog` whose calls, and the writer's end of episode, add their wall time to
+    ``seconds``: the logging's own share of a run, measured inside the run."""
+
+    def __init__(self, writer: EventWriter) -> None:
+        self.seconds = 0.0
+        self._log, self._end = WriterLog(writer), writer.end_episode
+
+    def _timed(self, fn, *args, **kwargs):
+        start = time.perf_counter()
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            self.seconds += time.perf_counter() - start
+
+    def __call__(self, event, clock: int) -> None:
+        self._timed(self._log, event, clock)
+
+    def reuse(self, *args, **kwargs) -> None:
+        self._timed(self._log.reuse, *args, **kwargs)
+
+    def reject(self, *args, **kwargs) -> None:
+        self._timed(self._log.reject, *args, **kwargs)
+
+    def end_episode(self, *args, **kwargs) -> None:
+        self._timed(self._end, *args, **kwargs)
+
+
+def logging_share(store, teacher, tree, episodes, seed, heuristic: str) -> dict[str, float]:
+    """The logging's time inside one logged run (every event call, every end of episode and the
+    file's close) against the rest of that run: ``logged / (total - logged)`` estimates the
+    overhead without comparing two runs, so the machine's drift between runs does not enter."""
+    env, t, s, _ = _setup(store, teacher, tree, seed, heuristic)
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        writer = EventWriter(Path(tmp) / "events.mcap", metadata={"bench": "1"}).open()
+        log = _TimedLog(writer)
+        _train(env, t, s, episodes, seed, log, end_episode=log.end_episode, heuristic=heuristic)
+        log._timed(writer.close)
+        total = time.perf_counter() - start
+        n = writer.n_messages
+    return {
+        "share_overhead": log.seconds / (total - log.seconds),
+        "share_us_per_event": log.seconds / max(1, n) * 1e6,
+        "share_total_s": total,
+    }
+
+
+def _pinned_run(root, teacher, tree, episodes, seed, logged, heuristic, cpu) -> tuple[float, int]:
+    """:func:`time_run` in a worker process pinned to CPU ``cpu``."""
+    os.sched_setaffinity(0, {cpu})
+    torch.set_num_threads(1)
+    return time_run(ArtifactStore(root), teacher, tree, episodes, seed, logged, heuristic)
+
+
 def logging_overhead(
     store, teacher, tree, episodes, seed, heuristic: str, repeats: int
 ) -> dict[str, float]:
-    """The logging overhead: the median over ``repeats`` pairs (logged, not logged; the order
-    alternates) of their CPU-time ratio minus 1; with the per-event cost and the median times."""
+    """The logging overhead: the median over ``repeats`` pairs (logged, not logged) of their
+    CPU-time ratio minus 1; with the per-event cost and the median times.
+
+    With two CPUs or more, the two runs of a pair run at the same time in two processes, each
+    pinned to its own CPU, so that both see the same drift of the machine's speed. The CPUs need
+    not be equally fast (on a VM they are not), so pairs come in couples with the CPUs swapped
+    (``repeats`` is rounded up to even), and the overhead is the median over couples of the
+    geometric mean of their two ratios, in which the two CPUs' speeds cancel. With one CPU the
+    runs go one after the other (the order alternates) and the overhead is the median ratio.
+    """
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
     off, on, ratios, n_events = [], [], [], 0
-    for k in range(repeats):
-        pair = {}
-        for logged in (k % 2 == 0, k % 2 == 1):
-            pair[logged], n = time_run(store, teacher, tree, episodes, seed, logged, heuristic)
-            n_events = max(n_events, n)
-        off.append(pair[False])
-        on.append(pair[True])
-        ratios.append(pair[True] / pair[False] - 1.0)
+    pool = (
+        concurrent.futures.ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn"))
+        if len(cpus) >= 2
+        else None
+    )
+    if pool is not None:
+        repeats += repeats % 2
+    try:
+        for k in range(repeats):
+            pair = {}
+            if pool is not None:
+                futures = {
+                    logged: pool.submit(
+                        _pinned_run,
+                        str(store.root),
+                        teacher,
+                        tree,
+                        episodes,
+                        seed,
+                        logged,
+                        heuristic,
+                        cpus[(k + int(logged)) % 2],
+                    )
+                    for logged in (False, True)
+                }
+                for logged, future in futures.items():
+                    pair[logged], n = future.result()
+                    n_events = max(n_events, n)
+            else:
+                for logged in (k % 2 == 0, k % 2 == 1):
+                    pair[logged], n = time_run(
+                        store, teacher, tree, episodes, seed, logged, heuristic
+                    )
+                    n_events = max(n_events, n)
+            off.append(pair[False])
+            on.append(pair[True])
+            ratios.append(pair[True] / pair[False] - 1.0)
+    finally:
+        if pool is not None:
+            pool.shutdown()
     off_s, on_s = statistics.median(off), statistics.median(on)
+    shares = [logging_share(store, teacher, tree, episodes, seed, heuristic) for _ in range(3)]
+    if pool is not None:  # couples of pairs with the CPUs swapped
+        couples = [
+            math.sqrt((1 + a) * (1 + b)) - 1 for a, b in zip(ratios[::2], ratios[1::2], strict=True)
+        ]
+        overhead = statistics.median(couples)
+    else:
+        overhead = statistics.median(ratios)
     return {
-        "overhead": statistics.median(ratios),
+        "overhead": overhead,
         "us_per_event": (on_s - off_s) / max(1, n_events) * 1e6,
         "off_s": off_s,
         "on_s": on_s,
         "n_events": n_events,
+        "concurrent_pairs": pool is not None,
+        "share_overhead": statistics.median(x["share_overhead"] for x in shares),
+        "share_us_per_event": statistics.median(x["share_us_per_event"] for x in shares),
     }
 
 
@@ -244,7 +356,9 @@ def main() -> None:
         f"{args.heuristic} EAA, {args.episodes} episodes: logging off {cost['off_s']:.2f} s, "
         f"on {cost['on_s']:.2f} s of CPU "
         f"({n_events} events, {per_event_us:.1f} µs each) -> overhead {overhead:+.1%} (median of "
-        f"{args.repeats} pairs); {args.episodes / cost['on_s']:.0f} episodes/s logged"
+        f"{args.repeats} pairs); {args.episodes / cost['on_s']:.0f} episodes/s logged; "
+        f"inside a logged run the logging takes {cost['share_overhead']:+.1%} "
+        f"({cost['share_us_per_event']:.1f} µs per event)"
     )
     print(
         json.dumps(
@@ -261,6 +375,8 @@ def main() -> None:
                 "n_events": n_events,
                 "logging_overhead": round(overhead, 4),
                 "logging_us_per_event": round(per_event_us, 1),
+                "logging_share_overhead": round(cost["share_overhead"], 4),
+                "logging_share_us_per_event": round(cost["share_us_per_event"], 2),
                 "episodes_per_s": round(args.episodes / cost["on_s"], 1),
             }
         )

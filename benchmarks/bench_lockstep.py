@@ -91,13 +91,15 @@ def main() -> None:
         "advise_eps_per_s_k1": round(args.episodes / k1_s, 1),
         f"advise_eps_per_s_k{args.k}": round(args.k * args.episodes / k_s, 1),
         "logging_overhead": round(cost["overhead"], 4),
+        "logging_share_overhead": round(cost["share_overhead"], 4),
         "load_average": round(os.getloadavg()[0], 2),
     }
     print(
         f"teacher {result['teacher_eps_per_s']} episodes/s; EAA-mistake students: "
         f"K=1 {result['advise_eps_per_s_k1']} episodes/s, K={args.k} (one after another) "
         f"{result[f'advise_eps_per_s_k{args.k}']} episodes/s; logging overhead "
-        f"{result['logging_overhead']:+.1%} (load average {result['load_average']})"
+        f"{result['logging_overhead']:+.1%} (inside a logged run "
+        f"{result['logging_share_overhead']:+.1%}; load average {result['load_average']})"
     )
     print(json.dumps(result))
 
