@@ -66,9 +66,13 @@ def tiny_teacher_store(
 
 
 class ActionRecorder:
-    """An env whose ``step_arrays`` calls are recorded: ``actions`` holds each joint action."""
+    """An env whose ``step_arrays`` calls are recorded: ``actions`` holds each joint action.
 
-    def __init__(self, env: Any) -> None:
+    ``replayable`` (the env's, unless given) says whether batched evaluation may skip a game's
+    steps that another game of the same seed plays; False records every game's own steps."""
+
+    def __init__(self, env: Any, *, replayable: bool = False) -> None:
+        self.replayable = replayable
         self.env = env
         self.actions: list[tuple[int, ...]] = []
 

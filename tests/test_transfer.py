@@ -402,6 +402,15 @@ def test_eval_games_stepped_together_reflect_as_the_episodes_one_at_a_time(
         )
         assert [(r, n, e.actions) for (r, n), e in zip(both, envs, strict=True)] == policy + alone
         assert policy != alone  # the deployed games leave their twins
+        # replayable envs: a twin's env skips the steps it shares and catches up when it leaves
+        envs = [action_recorder(make(TARGET), replayable=True) for _ in range(2 * len(seeds))]
+        shared = run_eval_team_games(
+            envs, student, seeds * 2, deployed=[False] * len(seeds) + [True] * len(seeds)
+        )
+        assert shared == both
+        for (_, _, actions), env in zip(policy + alone, envs, strict=True):
+            assert env.actions in (actions, [])  # its own steps, or none (a twin all along)
+        assert sum(len(e.actions) for e in envs) < sum(n for _, n in both)
     assert played[True] != played[False]  # reflection changes some actions
 
 

@@ -251,6 +251,12 @@ def run_eval_team_games(
     running = np.ones(n_games, dtype=bool)
     games = np.arange(n_games)
     leader, following = _leaders(seeds, flags)
+    # envs that replay: reset with a seed and given the same actions, they make the same steps
+    shared_envs = np.full(n_games, all(getattr(e, "replayable", False) for e in envs))
+    skipped = np.zeros(n_games, dtype=bool)  # games whose env skipped the steps in ``history``
+    history: list[NDArray[np.int64]] = []
+    rewards = np.zeros(n_games, dtype=np.float64)
+    ended = np.zeros(n_games, dtype=bool)
     t = 0
     while t < limit and running.any():
         following = _still_following(actor, leader, following, running, obs, masks, prev)
@@ -270,12 +276,27 @@ def run_eval_team_games(
                         continue
                     actions[k, i] = decided[k]
         actor.record_actions(actions)
-        for g in np.flatnonzero(running).tolist():
+        # a follower whose action is its leader's takes the leader's step (its env is replayable)
+        # without playing it; one that leaves first catches up on the steps it skipped
+        copies = following & running & shared_envs
+        copies[copies] = (actions[copies] == actions[leader[copies]]).all(axis=1)
+        for g in np.flatnonzero(running & ~copies).tolist():
+            if skipped[g]:
+                for past in history:
+                    envs[g].step_arrays(past[g])
+                skipped[g] = False
             obs[g], masks[g], reward, terminated, truncated, _ = envs[g].step_arrays(actions[g])
-            returns[g] += reward
-            lengths[g] += 1
-            if terminated or truncated:
-                running[g] = False
+            rewards[g], ended[g] = reward, terminated or truncated
+        c = np.flatnonzero(copies)
+        if c.size:
+            obs[c], masks[c] = obs[leader[c]], masks[leader[c]]
+            rewards[c], ended[c] = rewards[leader[c]], ended[leader[c]]
+            skipped[c] = True
+        returns += np.where(running, rewards, 0.0)
+        lengths += running
+        running &= ~ended
+        if skipped.any():
+            history.append(actions.copy())
         prev = actions
         t += 1
     return [(float(r), int(k)) for r, k in zip(returns, lengths, strict=True)]

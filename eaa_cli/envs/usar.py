@@ -455,6 +455,9 @@ class UsarEnv(ParallelEnv[str, dict[str, NDArray[Any]], int]):  # type: ignore[m
         "is_parallelizable": True,
         "render_fps": 2,
     }
+    replayable = True
+    """reset with a seed and given the same actions, the env makes the same steps (its draws come
+    from the reset's seed), so batched evaluation may play one game for two of the same seed"""
 
     def __init__(self, config: UsarConfig | None = None, *, render_mode: str | None = None) -> None:
         config = UsarConfig() if config is None else config
