@@ -108,3 +108,11 @@ def test_eval_games_stepped_together_are_the_hfo_episodes_played_one_at_a_time(
     ]
     assert together == alone
     assert max(n for _, n in alone) > 1
+    # the simulator replays (a deployed game may skip its twin's cycles); a real server does not
+    from eaa_cli.envs.hfo.server import HfoServerEnv
+
+    assert envs[0].replayable and not getattr(HfoServerEnv, "replayable", False)
+    unshared = [make(run.env_id, **run.env_overrides) for _ in flags]
+    for env in unshared:
+        env.replayable = False
+    assert run_eval_team_games(unshared, run.student, seeds * 2, deployed=flags) == alone

@@ -241,6 +241,10 @@ class HfoEnv(HfoInterface):
     ((2, 24), (2, 5), (48,))
     """
 
+    replayable = True
+    """reset with a seed and given the same actions, the simulator makes the same cycles (its draws
+    come from the reset's seed); a real server (``HfoServerEnv``) does not promise it"""
+
     def __new__(cls, config: HfoConfig | None = None, *, render_mode: str | None = None) -> Any:
         """``HfoEnv(config)`` with ``config.backend == "server"`` builds an ``HfoServerEnv``.
 
