@@ -112,9 +112,9 @@ EVAL_EPISODE_COST: dict[str, float] = {"coma": 0.05, "sarsa": 0.56}
 """What one evaluation episode of an advised student costs, in training episodes, per learner
 (absent: 1). COMA's and SARSA's evaluation games are stepped together (``advising.evaluation``):
 measured 0.048-0.056 on ``usar-4room`` (600 EAA-mistake episodes evaluated every 600 against
-every 3) and 0.56 on ``hfo-2v2`` (2,000 EAA-early episodes evaluated every 2,000 against every
-10: the simulator's own cycles, which are not batched, are most of an HFO evaluation episode;
-its training episodes got cheaper too, as the teacher now decides only when asked)."""
+every 3) and 0.56-0.59 on ``hfo-2v2`` (2,000 EAA-early episodes evaluated every 2,000 against
+every 10: the simulator's own cycles, which are not batched, are most of an HFO evaluation
+episode)."""
 
 
 def _eval_cost(doc: Mapping[str, Any]) -> float:
