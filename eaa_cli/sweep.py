@@ -89,8 +89,10 @@ RATES: dict[tuple[str, str], float] = {
     # EAA: 2,000 episodes + 201 × 40 evaluation episodes; batched evaluation made the cell
     # 0.47-0.76 × as long as the 54-65 s it took under the reference load
     ("advise", "hfo-2v2"): 140.0,
-    ("transfer", "usar-4room-rubble3"): 250.0,
-    ("transfer", "usar-4room"): 250.0,
+    # the 45 quick transfer cells: 737 s against 920 s priced at 250 (the teacher decides only
+    # when asked, reflection remembers its verdicts)
+    ("transfer", "usar-4room-rubble3"): 300.0,
+    ("transfer", "usar-4room"): 300.0,
     ("transfer", "usar-4room-norubble"): 580.0,
     # Learn to Teach: training + evaluation episodes of its sessions (upper bound: no session
     # stops early)
