@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import io
 from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import pytest
@@ -874,12 +875,8 @@ def test_deepcopy_and_pickle_give_an_independent_learner_that_trains_identically
         assert torch.equal(reference.target_critic.fc3.bias, twin.target_critic.fc3.bias)
 
 
-@pytest.mark.parametrize("n_games", [1, 3, 20, 41])
-def test_games_stepped_together_have_the_logits_of_their_own_episodes_bit_for_bit(
-    n_games: int,
-) -> None:
-    """The batched actor of the evaluation games computes each game as a call of its own would
-    (one matrix of all rows would not: BLAS sums in another order for another row count)."""
+def _usar_learner(seed: int) -> tuple[Any, ComaLearner]:
+    """A ``usar-4room`` env and an untrained COMA team for it."""
     env = make("usar-4room")
     learner = ComaLearner(
         ComaConfig(),
@@ -887,8 +884,18 @@ def test_games_stepped_together_have_the_logits_of_their_own_episodes_bit_for_bi
         state_dim=env.state_dim,
         n_actions=env.n_actions,
         n_agents=2,
-        seed=3,
+        seed=seed,
     )
+    return env, learner
+
+
+@pytest.mark.parametrize("n_games", [1, 3, 20, 41])
+def test_games_stepped_together_have_the_logits_of_their_own_episodes_bit_for_bit(
+    n_games: int,
+) -> None:
+    """The batched actor of the evaluation games computes each game as a call of its own would
+    (one matrix of all rows would not: BLAS sums in another order for another row count)."""
+    env, learner = _usar_learner(seed=3)
     rng = np.random.default_rng(n_games)
     obs = rng.random((6, n_games, 2, env.obs_dim)).astype(np.float32)
     actions = rng.integers(0, env.n_actions, (6, n_games, 2))
@@ -906,15 +913,7 @@ def test_games_stepped_together_have_the_logits_of_their_own_episodes_bit_for_bi
 
 
 def test_games_can_step_a_subset_and_a_follower_takes_its_leaders_state() -> None:
-    env = make("usar-4room")
-    learner = ComaLearner(
-        ComaConfig(),
-        obs_dim=env.obs_dim,
-        state_dim=env.state_dim,
-        n_actions=env.n_actions,
-        n_agents=2,
-        seed=4,
-    )
+    env, learner = _usar_learner(seed=4)
     rng = np.random.default_rng(0)
     obs = rng.random((5, 4, 2, env.obs_dim)).astype(np.float32)
     obs[:, 3] = obs[:, 1]  # game 3 sees what game 1 sees
