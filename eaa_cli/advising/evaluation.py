@@ -252,7 +252,7 @@ def run_eval_team_games(
     games = np.arange(n_games)
     leader, following = _leaders(seeds, flags)
     # envs that replay: reset with a seed and given the same actions, they make the same steps
-    shared_envs = np.full(n_games, all(getattr(e, "replayable", False) for e in envs))
+    shared_envs = all(getattr(e, "replayable", False) for e in envs)
     skipped = np.zeros(n_games, dtype=bool)  # games whose env skipped the steps in ``history``
     history: list[NDArray[np.int64]] = []
     rewards = np.zeros(n_games, dtype=np.float64)

@@ -151,9 +151,8 @@ class Reflection:
         """
         if self.shift.source_only:
             tested = tuple(tested_features)
-            if tested in self._source_verdicts:
-                verdict = self._source_verdicts[tested]
-            else:
+            verdict = self._source_verdicts.get(tested, _UNSEEN)
+            if verdict is _UNSEEN:
                 bad = sorted({f for f in tested if f in self.shift.source_only})
                 verdict = Rejection(SOURCE_ONLY, tuple(bad)) if bad else None
                 _remember(self._source_verdicts, tested, verdict)
@@ -163,8 +162,9 @@ class Reflection:
             return None
         row = np.asarray(obs_row).reshape(-1)
         key = (int(agent_idx), row.dtype.str, row.tobytes())
-        if key in self._target_verdicts:
-            return self._target_verdicts[key]
+        known = self._target_verdicts.get(key, _UNSEEN)
+        if known is not _UNSEEN:
+            return known
         active = [
             self._names[i]
             for i in env_local_features(self.env, agent_idx, row)
@@ -174,6 +174,9 @@ class Reflection:
         _remember(self._target_verdicts, key, verdict)
         return verdict
 
+
+_UNSEEN: Any = object()
+"""What a verdict cache gives for a key it does not hold (None is a verdict: accepted)."""
 
 _MAX_VERDICTS = 65_536
 """Verdicts one :class:`Reflection` keeps (real-valued observations would grow it without end)."""
