@@ -53,6 +53,7 @@ __all__ = [
     "SweepReport",
     "Estimate",
     "estimate",
+    "build_seconds",
     "run_plan",
     "run_cell",
     "manifest_of",
@@ -166,12 +167,23 @@ def _rate_key(stage: str, doc: Mapping[str, Any]) -> tuple[str, str, str]:
     return (stage, str(env), str(doc.get("method", doc.get("learner", ""))))
 
 
+def build_seconds(manifest: Manifest) -> float:
+    """The single-core time a finished cell took: its CPU time, else (a manifest written before
+    CPU time was recorded) its wall time; 0.0 when neither is known.
+
+    CPU time is what a cell costs whatever else ran beside it; the wall time of a cell that
+    shared its core with other work can be several times longer.
+    """
+    seconds = manifest.cpu_time_s if manifest.cpu_time_s is not None else manifest.wall_time_s
+    return max(0.0, float(seconds or 0.0))
+
+
 def _measured_rates(store: ArtifactStore) -> dict[tuple[str, str, str], float]:
     """Work units per second of the finished cells in ``store``, per (stage, env, method)."""
     units: dict[tuple[str, str, str], float] = {}
     seconds: dict[tuple[str, str, str], float] = {}
     for m in store.list():
-        if m.stage not in STAGES or not m.wall_time_s or m.wall_time_s <= 0:
+        if m.stage not in STAGES or build_seconds(m) <= 0:
             continue
         try:
             u = work_units(m.stage, m.config)
@@ -179,7 +191,7 @@ def _measured_rates(store: ArtifactStore) -> dict[tuple[str, str, str], float]:
             continue
         key = _rate_key(m.stage, m.config)
         units[key] = units.get(key, 0.0) + u
-        seconds[key] = seconds.get(key, 0.0) + float(m.wall_time_s)
+        seconds[key] = seconds.get(key, 0.0) + build_seconds(m)
     return {k: units[k] / seconds[k] for k in units if units[k] > 0}
 
 
@@ -246,7 +258,7 @@ def estimate(plan_: Plan, store: ArtifactStore, *, jobs: int = 1) -> Estimate:
             chain[pc.cell.key] = own + max(before, default=0.0)
         elif pc.status == "finished":
             manifest = manifest_of(store, pc)
-            own = float(manifest.wall_time_s or 0.0) if manifest is not None else 0.0
+            own = build_seconds(manifest) if manifest is not None else 0.0
         else:
             continue
         full += own

@@ -175,6 +175,7 @@ def test_build_commits_a_complete_manifest(store: ArtifactStore) -> None:
     for lib in ("numpy", "torch", "scikit-learn", "pettingzoo", "gymnasium", "mcap"):
         assert m.libraries[lib] == importlib.metadata.version(lib)
     assert isinstance(m.wall_time_s, float) and m.wall_time_s >= 0.0
+    assert isinstance(m.cpu_time_s, float) and 0.0 <= m.cpu_time_s
 
     directory = store.root / "teacher" / m.id
     assert store.path(m) == directory == store.path(m.id)
@@ -739,6 +740,29 @@ def test_manifests_of_older_stores_stay_readable_without_a_key(store: ArtifactSt
     assert store.verify(m.id)[0].ok
     with pytest.raises(CorruptArtifactError, match="not signed, and this store has a signing key"):
         ArtifactStore(store.root, key="k").resolve(m.id)
+
+
+def test_manifests_written_before_cpu_time_was_recorded_still_verify(store: ArtifactStore) -> None:
+    m = _build(store)
+    path = store.path(m) / "manifest.json"
+    doc = json.loads(path.read_text())
+    assert isinstance(doc["cpu_time_s"], float)
+    del doc["cpu_time_s"], doc["digest"]  # what the store wrote before the field existed
+    doc["digest"] = {"sha256": hashlib.sha256(canonical_json(doc).encode()).hexdigest()}
+    path.write_text(canonical_json(doc) + "\n")
+    old = store.resolve(m.id)
+    assert old.cpu_time_s is None and old.wall_time_s == m.wall_time_s
+    assert old.to_json() + "\n" == path.read_text()  # not written back with a None field
+    assert store.verify(m.id)[0].ok
+
+
+@pytest.mark.parametrize("bad", ["3.5", True, [1.0]])
+def test_a_cpu_time_that_is_not_a_number_is_refused(store: ArtifactStore, bad) -> None:
+    m = _build(store)
+    doc = json.loads(m.to_json())
+    doc["cpu_time_s"] = bad
+    with pytest.raises(ValueError, match="field 'cpu_time_s' has an invalid value"):
+        Manifest.from_json(json.dumps(doc))
 
 
 # --- stale code and CPU kernels ------------------------------------------------------------------

@@ -9,6 +9,7 @@ store, and malformed files give one line naming the file, the key and the fix.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -18,7 +19,7 @@ import eaa_cli.sweep as sweep
 from eaa_cli.errors import ConfigError, UnknownNameError
 from eaa_cli.pipelines import Plan, load_pipeline, plan, resolve_pipeline
 from eaa_cli.store import ArtifactStore
-from eaa_cli.sweep import estimate, run_plan
+from eaa_cli.sweep import build_seconds, estimate, run_plan
 
 SCALES = """
 [paper]
@@ -402,12 +403,28 @@ def test_dry_run_prices_the_cells_from_the_store(built, tmp_path, cli) -> None:
     est = estimate(paper, store, jobs=2)
     teacher = next(pc for pc in paper.by_status("todo") if pc.cell.kind == "teacher")
     quick_teacher = store.resolve("quick-teacher-t")
-    rate = (30 + 3 * 2) / quick_teacher.wall_time_s  # 30 episodes + 3 evaluations of 2
+    assert quick_teacher.cpu_time_s is not None
+    rate = (30 + 3 * 2) / quick_teacher.cpu_time_s  # 30 episodes + 3 evaluations of 2
     assert teacher.estimate_source == "store"
     assert teacher.estimate_s == pytest.approx((40 + 3 * 2) / rate)
     assert est.cell_s == pytest.approx(sum(pc.estimate_s for pc in paper.by_status("todo")))
     assert est.wall_s == pytest.approx(max(est.cell_s / 2, est.critical_path_s))
     assert est.all_cell_s >= est.cell_s  # plus nothing finished at paper scale yet
+
+
+def test_cells_are_priced_from_cpu_time_else_wall_time(tmp_path: Path) -> None:
+    store = ArtifactStore(tmp_path / "s")
+    with store.build(
+        kind="teacher", stage="train-teacher", config={"seed": 0}, inputs=[], seed=0, command=[]
+    ) as b:
+        (b.dir / "x").write_bytes(b"x")
+        b.wall_time_s = 30.0  # a cell that waited for its core: wall time 30 s
+    m = store.resolve(b.id)
+    assert m.cpu_time_s is not None and m.cpu_time_s < 30.0
+    assert build_seconds(m) == m.cpu_time_s
+    before = dataclasses.replace(m, cpu_time_s=None)  # a manifest of an older store
+    assert build_seconds(before) == 30.0
+    assert build_seconds(dataclasses.replace(before, wall_time_s=None)) == 0.0
 
 
 @pytest.mark.parametrize(

@@ -305,6 +305,8 @@ def render_manifest_summary(
         table.add_row(
             "wall time", f"{took}, built {manifest.created_utc} (reused now)" if reused else took
         )
+    if manifest.cpu_time_s is not None:
+        table.add_row("CPU time", f"{manifest.cpu_time_s:.1f} s")
     table.add_row("path", str(store.path(manifest)))
     console.print(table)
     console.print(manifest.id)

@@ -576,13 +576,16 @@ class ArtifactStore:
                 tmp_dir=tmp_dir,
                 manifest=None,
             )
-            started = time.perf_counter()
+            started, cpu_started = time.perf_counter(), time.process_time()
             try:
                 yield build
                 wall_time_s = build.wall_time_s
                 if wall_time_s is None:
                     wall_time_s = time.perf_counter() - started
-                build.manifest = self._commit(build, tmp_dir, existing, float(wall_time_s))
+                cpu_time_s = time.process_time() - cpu_started
+                build.manifest = self._commit(
+                    build, tmp_dir, existing, float(wall_time_s), cpu_time_s
+                )
             except BaseException:
                 shutil.rmtree(tmp_dir, ignore_errors=True)
                 raise
@@ -591,7 +594,12 @@ class ArtifactStore:
             release_lock(lock_fd)
 
     def _commit(
-        self, build: Build, tmp_dir: Path, existing: tuple[str, Path] | None, wall_time_s: float
+        self,
+        build: Build,
+        tmp_dir: Path,
+        existing: tuple[str, Path] | None,
+        wall_time_s: float,
+        cpu_time_s: float,
     ) -> Manifest:
         """Hash the temp dir, write its manifest and rename it into place (the lock is held)."""
         if (tmp_dir / MANIFEST_FILE).exists():
@@ -620,6 +628,7 @@ class ArtifactStore:
             command=build.command,
             created_utc=utc_now(),
             wall_time_s=wall_time_s,
+            cpu_time_s=cpu_time_s,
         )
         manifest = dataclasses.replace(manifest, digest=manifest.expected_digest(self._key))
         text = manifest.to_json()

@@ -31,22 +31,24 @@ __all__ = [
     "CHUNK",
     "DEFAULT_ROOT",
     "DIGESTED_FIELDS",
+    "GcReport",
     "HEX_RE",
     "ID_LENGTH",
     "ID_RE",
     "KEY_ENV",
     "KIND_RE",
     "LIBRARIES",
+    "LineageNode",
     "MANIFEST_FIELDS",
     "MANIFEST_FILE",
     "MANIFEST_SCHEMA",
     "MIN_PREFIX",
+    "Manifest",
     "NAME_MAX",
     "NAME_RE",
+    "OPTIONAL_FIELDS",
     "READABLE_SCHEMAS",
-    "GcReport",
-    "LineageNode",
-    "Manifest",
+    "UTC_FORMAT",
     "VerifyResult",
     "artifact_id",
     "built_by",
@@ -58,7 +60,6 @@ __all__ = [
     "library_versions",
     "plain",
     "utc_now",
-    "UTC_FORMAT",
 ]
 
 logger = logging.getLogger(__name__)
@@ -102,6 +103,9 @@ MANIFEST_FIELDS = (
     "digest",
 )
 DIGESTED_FIELDS = MANIFEST_FIELDS[:-1]  # everything but the digest itself
+OPTIONAL_FIELDS = ("cpu_time_s",)
+"""Fields a manifest stores (and digests) only when set, so that manifests written before they
+existed still read and verify."""
 
 
 # --- canonical JSON and hashing -------------------------------------------------------------------
@@ -349,16 +353,25 @@ class Manifest:
     ``eaa.manifest/1`` manifest"""
     names: tuple[str, ...] = ()
     """aliases pointing at this artefact, sorted (filled on read, not stored)"""
+    cpu_time_s: float | None = None
+    """CPU seconds the building process spent (informational; what :mod:`eaa_cli.sweep` prices
+    from, since it does not grow when other work shares the CPU); ``None`` in a manifest written
+    before it was recorded, and then not stored"""
+
+    def _stored(self, fields: tuple[str, ...]) -> dict[str, Any]:
+        out = {f: getattr(self, f) for f in fields}
+        out.update({f: getattr(self, f) for f in OPTIONAL_FIELDS if getattr(self, f) is not None})
+        return out
 
     def to_json(self) -> str:
         """The canonical JSON text stored in ``manifest.json`` (without ``names``)."""
         fields = MANIFEST_FIELDS if self.digest is not None else DIGESTED_FIELDS
-        return canonical_json({f: getattr(self, f) for f in fields})
+        return canonical_json(self._stored(fields))
 
     def expected_digest(self, key: bytes | None = None) -> dict[str, str]:
         """The digest these fields should carry: their sha256, and their HMAC-SHA256 under
         ``key`` (a store's signing key) when one is given."""
-        body = canonical_json({f: getattr(self, f) for f in DIGESTED_FIELDS}).encode("utf-8")
+        body = canonical_json(self._stored(DIGESTED_FIELDS)).encode("utf-8")
         out = {"sha256": hashlib.sha256(body).hexdigest()}
         if key is not None:
             out["hmac_sha256"] = hmac.new(key, body, hashlib.sha256).hexdigest()
@@ -386,7 +399,7 @@ class Manifest:
         missing = [f for f in fields if f not in data]
         if missing:
             raise ValueError(f"missing field {missing[0]!r}")
-        unknown = sorted(set(data) - set(fields))
+        unknown = sorted(set(data) - set(fields) - set(OPTIONAL_FIELDS))
         if unknown:
             raise ValueError(f"unknown field {unknown[0]!r}")
         checks = {
@@ -407,6 +420,11 @@ class Manifest:
             "created_utc": isinstance(data["created_utc"], str),
             "wall_time_s": data["wall_time_s"] is None
             or isinstance(data["wall_time_s"], (int, float)),
+            "cpu_time_s": data.get("cpu_time_s") is None
+            or (
+                isinstance(data["cpu_time_s"], (int, float))
+                and not isinstance(data["cpu_time_s"], bool)
+            ),
             "digest": "digest" not in fields
             or (
                 isinstance(data["digest"], dict)
