@@ -3,7 +3,7 @@
 The cells and their ids come from :mod:`eaa_cli.pipelines` (:func:`~eaa_cli.pipelines.plan`);
 this module prices and builds them:
 
-- :func:`estimate` prices the cells still to build from the measured wall time of comparable
+- :func:`estimate` prices the cells still to build from the measured CPU time of comparable
   finished cells in the store (else from :data:`RATES`, measured on the 2-core reference machine);
 - :func:`run_plan` builds the cells to do: in this process (``jobs=1``), on a local
   ``ProcessPoolExecutor`` (spawned workers), as Ray core tasks (``num_cpus=1`` each) or as SLURM
@@ -213,8 +213,8 @@ class Estimate:
     n_from_store: int
     """estimates based on comparable finished cells (the rest use :data:`RATES`)"""
     all_cell_s: float
-    """the whole plan from an empty store: the measured wall times of its finished cells plus
-    the estimates of the cells to do (missing cells are not counted)"""
+    """the whole plan from an empty store: the measured CPU times (else wall times) of its
+    finished cells plus the estimates of the cells to do (missing cells are not counted)"""
     all_wall_s: float
     """``max(all_cell_s / jobs, the longest dependency chain of all cells)``"""
 
