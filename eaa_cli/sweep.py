@@ -306,6 +306,8 @@ class CellOutcome:
     status: OutcomeStatus
     id: str | None = None
     wall_time_s: float | None = None
+    cpu_time_s: float | None = None
+    """the CPU time of the cell's build (its manifest's ``cpu_time_s``; built cells only)"""
     error: str | None = None
     """one line for failed and skipped cells"""
     traceback: str | None = None
@@ -391,6 +393,7 @@ def run_cell(task: CellTask) -> CellOutcome:
         "built",
         id=manifest.id,
         wall_time_s=time.perf_counter() - started,
+        cpu_time_s=manifest.cpu_time_s,
         host=host,
     )
 

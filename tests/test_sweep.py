@@ -10,6 +10,7 @@ store, and malformed files give one line naming the file, the key and the fix.
 from __future__ import annotations
 
 import dataclasses
+import re
 import sys
 from pathlib import Path
 
@@ -301,7 +302,15 @@ def test_a_failing_cell_does_not_stop_the_others(tmp_path, cli) -> None:
     # everything else was built: the good teacher, its tree, EAA s0 and AA s1
     kinds = sorted(m.kind for m in store.list())
     assert kinds == ["run", "run", "teacher", "tree"]
-    assert store.resolve("quick-teacher-t").kind == "teacher"
+    teacher = store.resolve("quick-teacher-t")
+    assert teacher.kind == "teacher"
+    # each built cell's line: name, id, wall time and (in brackets) its build's CPU time
+    built = [line for line in result.output.splitlines() if line.startswith("built    ")]
+    assert len(built) == 4
+    assert re.fullmatch(
+        rf"built    teacher t  {teacher.id}  [0-9.]+ (s|min) \(CPU [0-9.]+ (s|min)\)",
+        next(line for line in built if " teacher t " in line),
+    )
 
 
 def test_failed_and_dead_slurm_jobs_are_failed_cells(tmp_path, monkeypatch, cli) -> None:

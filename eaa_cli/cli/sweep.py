@@ -213,6 +213,8 @@ def sweep_cmd(
                 return
             if o.status == "built":
                 line = f"built    {o.name}  {o.id}  {_hms(o.wall_time_s or 0)}"
+                if o.cpu_time_s is not None:
+                    line += f" (CPU {_hms(o.cpu_time_s)})"
             else:
                 line = f"{o.status.upper():8s} {o.name}: {o.error}"
             (console if o.status == "built" else err_console).print(
