@@ -756,7 +756,7 @@ def test_manifests_written_before_cpu_time_was_recorded_still_verify(store: Arti
     assert store.verify(m.id)[0].ok
 
 
-@pytest.mark.parametrize("bad", ["3.5", True, [1.0]])
+@pytest.mark.parametrize("bad", ["3.5", True, [1.0], float("inf")])
 def test_a_cpu_time_that_is_not_a_number_is_refused(store: ArtifactStore, bad) -> None:
     m = _build(store)
     doc = json.loads(m.to_json())

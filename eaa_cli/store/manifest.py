@@ -22,9 +22,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from eaa_cli.errors import (
-    ConfigError,
-)
+from eaa_cli.errors import ConfigError, is_real
 from eaa_cli.sources import stage_source_digest
 
 __all__ = [
@@ -420,11 +418,7 @@ class Manifest:
             "created_utc": isinstance(data["created_utc"], str),
             "wall_time_s": data["wall_time_s"] is None
             or isinstance(data["wall_time_s"], (int, float)),
-            "cpu_time_s": data.get("cpu_time_s") is None
-            or (
-                isinstance(data["cpu_time_s"], (int, float))
-                and not isinstance(data["cpu_time_s"], bool)
-            ),
+            "cpu_time_s": data.get("cpu_time_s") is None or is_real(data["cpu_time_s"]),
             "digest": "digest" not in fields
             or (
                 isinstance(data["digest"], dict)
